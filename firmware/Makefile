@@ -1,0 +1,86 @@
+# Firmware build: the ATmega2560 image, the host build of the same control core and
+# codec (shared library + C unit tests), and the simavr harness ("virtual Mega").
+# Sections are owned by the room they build; each uses wildcards so adding a file
+# to a room needs no edit here.
+BUILD    := build
+MCU      := atmega2560
+F_CPU    := 16000000UL
+
+CONTROL_SRC := $(wildcard control/*.c)
+PROTO_SRC   := $(wildcard protocol/*.c)
+APP_SRC     := $(wildcard app/*.c)
+SIM_SRC     := $(wildcard sim/*.c)
+CTEST_SRC   := $(wildcard ../tests/firmware/test_*.c)
+
+# Build id: git commit (+dirty) and a hash of the firmware sources, so a HELLO
+# names exactly what was flashed.
+SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(PROTO_SRC) $(APP_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
+GIT_REV  := $(shell git rev-parse --short=8 HEAD 2>/dev/null || echo nogit)
+BUILD_ID ?= $(GIT_REV)-$(SRC_HASH)
+
+COMMON_WARN := -Wall -Wextra -Werror -Wno-unused-parameter
+AVR_CC      := avr-gcc
+AVR_CFLAGS  := -std=c11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 $(COMMON_WARN) \
+               -ffunction-sections -fdata-sections -I. -DBUILD_ID='"$(BUILD_ID)"'
+AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections -Wl,-Map=$(BUILD)/avr/bicycle_fw.map -lm
+
+HOST_CC     := cc
+HOST_CFLAGS := -std=c11 -O2 -g $(COMMON_WARN) -fPIC -I. -DHOST_BUILD -DBUILD_ID='"$(BUILD_ID)"'
+
+.PHONY: all avr host sim test clean size
+
+all: avr host sim
+
+# ---- AVR image --------------------------------------------------------------
+AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(APP_SRC))
+
+avr: $(BUILD)/bicycle_fw.elf $(BUILD)/bicycle_fw.hex
+
+$(BUILD)/avr/%.o: %.c $(wildcard */*.h)
+	@mkdir -p $(dir $@)
+	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
+
+$(BUILD)/bicycle_fw.elf: $(AVR_OBJ)
+	$(AVR_CC) $(AVR_OBJ) $(AVR_LDFLAGS) -o $@
+	@avr-size --mcu=$(MCU) -C $@ | sed -n '/Program/,/Data/p'
+
+$(BUILD)/bicycle_fw.hex: $(BUILD)/bicycle_fw.elf
+	avr-objcopy -O ihex -R .eeprom $< $@
+
+size: $(BUILD)/bicycle_fw.elf
+	avr-size --mcu=$(MCU) -C $<
+
+# ---- Host build of control core + codec -------------------------------------
+HOST_OBJ := $(patsubst %.c,$(BUILD)/host/%.o,$(CONTROL_SRC) $(PROTO_SRC))
+
+host: $(BUILD)/libbicycle_core.so
+
+$(BUILD)/host/%.o: %.c $(wildcard */*.h)
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -c $< -o $@
+
+$(BUILD)/libbicycle_core.so: $(HOST_OBJ)
+	$(HOST_CC) -shared $(HOST_OBJ) -lm -o $@
+
+# ---- C unit tests (host build, cmocka) --------------------------------------
+CTEST_BIN := $(patsubst ../tests/firmware/%.c,$(BUILD)/tests/%,$(CTEST_SRC))
+
+$(BUILD)/tests/%: ../tests/firmware/%.c $(HOST_OBJ) $(wildcard ../tests/firmware/*.h)
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -I../tests/firmware $< $(HOST_OBJ) -lcmocka -lm -o $@
+
+test: $(CTEST_BIN)
+	@set -e; for t in $(CTEST_BIN); do echo "== $$t"; (cd .. && firmware/$$t); done
+
+# ---- simavr harness ("virtual Mega") ----------------------------------------
+SIM_CFLAGS := -std=gnu11 -O2 -g -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null) -I/usr/include/simavr
+SIM_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf -lutil -lpthread
+
+sim: $(if $(SIM_SRC),$(BUILD)/virtual_mega)
+
+$(BUILD)/virtual_mega: $(SIM_SRC) $(wildcard sim/*.h)
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(SIM_CFLAGS) $(SIM_SRC) $(SIM_LIBS) -o $@
+
+clean:
+	rm -rf $(BUILD)
