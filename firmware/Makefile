@@ -8,13 +8,14 @@ F_CPU    := 16000000UL
 
 CONTROL_SRC := $(wildcard control/*.c)
 PROTO_SRC   := $(wildcard protocol/*.c)
-APP_SRC     := $(wildcard app/*.c)
+RUNTIME_SRC := $(wildcard runtime/*.c)   # hardware-free firmware logic (safety, conversion, dispatch)
+HAL_SRC     := $(wildcard hal/*.c)       # AVR registers only: main, UART, timers, PWM, I2C/SPI, watchdog
 SIM_SRC     := $(wildcard sim/*.c)
 CTEST_SRC   := $(wildcard ../tests/firmware/test_*.c)
 
 # Build id: git commit (+dirty) and a hash of the firmware sources, so a HELLO
 # names exactly what was flashed.
-SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(PROTO_SRC) $(APP_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
+SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
 GIT_REV  := $(shell git rev-parse --short=8 HEAD 2>/dev/null || echo nogit)
 BUILD_ID ?= $(GIT_REV)-$(SRC_HASH)
 
@@ -32,9 +33,9 @@ HOST_CFLAGS := -std=c11 -O2 -g $(COMMON_WARN) -fPIC -I. -DHOST_BUILD -DBUILD_ID=
 all: avr host sim
 
 # ---- AVR image --------------------------------------------------------------
-AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(APP_SRC))
+AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC))
 
-avr: $(BUILD)/bicycle_fw.elf $(BUILD)/bicycle_fw.hex
+avr: $(if $(HAL_SRC),$(BUILD)/bicycle_fw.elf $(BUILD)/bicycle_fw.hex)
 
 $(BUILD)/avr/%.o: %.c $(wildcard */*.h)
 	@mkdir -p $(dir $@)
@@ -50,10 +51,10 @@ $(BUILD)/bicycle_fw.hex: $(BUILD)/bicycle_fw.elf
 size: $(BUILD)/bicycle_fw.elf
 	avr-size --mcu=$(MCU) -C $<
 
-# ---- Host build of control core + codec -------------------------------------
-HOST_OBJ := $(patsubst %.c,$(BUILD)/host/%.o,$(CONTROL_SRC) $(PROTO_SRC))
+# ---- Host build of control core + codec + runtime logic -------------------------------------
+HOST_OBJ := $(patsubst %.c,$(BUILD)/host/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC))
 
-host: $(BUILD)/libbicycle_core.so
+host: $(if $(HOST_OBJ),$(BUILD)/libbicycle_core.so)
 
 $(BUILD)/host/%.o: %.c $(wildcard */*.h)
 	@mkdir -p $(dir $@)
