@@ -47,4 +47,13 @@ int ctl_set_param(ctl_t *c, uint8_t index, float value);
 /* Short stable name ("pid", "fuzzy", "tsfuzzy", "elman", "ribtc"). */
 const char *ctl_name(ctl_id_t id);
 
+/* Common parameter index accepted by every law: the output clamp tau_max (N·m).
+ * Per-law indices are below 200 (docs/controllers.md). */
+#define CTL_PARAM_TAU_MAX 200u
+/* N·K_t·I_max = 4 · 0.14 N·m/A · 10 A of the default rig. */
+#define CTL_TAU_MAX_DEFAULT 5.6f
+
+/* sizeof(ctl_t), for host code that allocates the state (ctypes). */
+uint16_t ctl_sizeof(void);
+
 #endif
