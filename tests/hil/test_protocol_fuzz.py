@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import random
 
-from hil.protocol import Actuator, Sensor, StreamDecoder, encode
+from hil.protocol import Sensor, StreamDecoder, encode
 
 
 def _sensor(rng: random.Random, seq: int) -> Sensor:
