@@ -77,11 +77,22 @@ test: $(CTEST_BIN)
 SIM_CFLAGS := -std=gnu11 -O2 -g -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null) -I/usr/include/simavr
 SIM_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf -lutil -lpthread
 
-sim: $(if $(SIM_SRC),$(BUILD)/virtual_mega)
+# Tiny AVR programs that exercise the harness (tests/firmware/sim/).
+FIXTURE_SRC := $(wildcard ../tests/firmware/sim/fixtures/*.c)
+FIXTURES    := $(patsubst ../tests/firmware/sim/fixtures/%.c,$(BUILD)/sim_fixtures/%,$(FIXTURE_SRC))
+
+sim: $(if $(SIM_SRC),$(BUILD)/virtual_mega) $(addsuffix .elf,$(FIXTURES)) $(addsuffix .hex,$(FIXTURES))
 
 $(BUILD)/virtual_mega: $(SIM_SRC) $(wildcard sim/*.h)
 	@mkdir -p $(dir $@)
-	$(HOST_CC) $(SIM_CFLAGS) $(SIM_SRC) $(SIM_LIBS) -o $@
+	$(HOST_CC) $(SIM_CFLAGS) -Werror $(SIM_SRC) $(SIM_LIBS) -o $@
+
+$(BUILD)/sim_fixtures/%.elf: ../tests/firmware/sim/fixtures/%.c
+	@mkdir -p $(dir $@)
+	$(AVR_CC) -std=gnu11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os $(COMMON_WARN) $< -o $@
+
+$(BUILD)/sim_fixtures/%.hex: $(BUILD)/sim_fixtures/%.elf
+	avr-objcopy -O ihex -R .eeprom $< $@
 
 clean:
 	rm -rf $(BUILD)

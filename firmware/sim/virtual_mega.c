@@ -1,0 +1,821 @@
+// virtual_mega: an ATmega2560 at 16 MHz on libsimavr, with UART0 exposed either
+// over a cycle-exact lockstep pipe protocol (stdin/stdout) or on a pseudo-terminal
+// throttled to the wall clock. Protocol and flags: docs/virtual_mega.md.
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <poll.h>
+#include <pty.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_cycle_timers.h>
+#include <sim_elf.h>
+#include <sim_hex.h>
+#include <sim_irq.h>
+
+#include "virtual_mega.h"
+
+#define F_CPU_HZ 16000000u
+#define IO_SNAPSHOT_BASE 0x20u
+#define IO_SNAPSHOT_LEN 0x1E0u // 0x20..0x1FF: every IO/extended IO register
+#define RX_QUEUE_CAP (1u << 16)
+#define TX_PENDING_CAP 4096u
+
+// UART0 and watchdog registers of the ATmega2560 (data-space addresses).
+#define R_UCSR0A 0xC0
+#define R_UCSR0B 0xC1
+#define R_UCSR0C 0xC2
+#define R_UBRR0L 0xC4
+#define R_UBRR0H 0xC5
+#define R_WDTCSR 0x60
+
+enum { MODE_LOCKSTEP, MODE_REALTIME };
+
+typedef struct {
+	uint64_t cycle;
+	uint8_t byte;
+} tx_event_t;
+
+static struct {
+	int mode;
+	const char *firmware;
+	const char *bootloader;
+	const char *flash_image;
+	int reset_on_open;
+	int baud_check;
+	int overrun_model;
+	uint32_t quantum_us;
+	uint32_t max_catchup_us;
+	uint32_t reset_hold_ms;
+} opt = {
+	.mode = MODE_LOCKSTEP,
+	.reset_on_open = 1,
+	.baud_check = 1,
+	.overrun_model = 1,
+	.quantum_us = 150,
+	.max_catchup_us = 1000,
+	.reset_hold_ms = 20,
+};
+
+static avr_t *avr;
+static avr_uart_t *uart0;
+static avr_irq_t *uart_in_irq;
+static volatile sig_atomic_t stop_signal;
+
+// Bytes waiting to enter UART0 RX, each with the earliest cycle it may start.
+static struct {
+	uint8_t byte[RX_QUEUE_CAP];
+	uint64_t not_before[RX_QUEUE_CAP];
+	uint32_t head, count;
+	uint64_t line_free_at; // the RX line is busy with the previous frame until then
+	int in_flight;         // a byte whose stop bit has not arrived yet
+	uint64_t dropped;      // overruns modelled on the real chip's 2-byte FIFO
+} rx;
+
+// Bytes the firmware wrote to UDR0, held until their stop bit has left the UART.
+static struct {
+	tx_event_t ev[TX_PENDING_CAP];
+	uint32_t head, count;
+	uint64_t busy_until;
+	uint64_t lost;
+} tx;
+
+static uint8_t *flash_saved; // last flash contents written to --flash-image
+static uint64_t boot_reset_count;
+
+static void die(int code, const char *fmt, ...)
+{
+	va_list ap;
+	va_start(ap, fmt);
+	fputs("virtual_mega: ", stderr);
+	vfprintf(stderr, fmt, ap);
+	fputc('\n', stderr);
+	va_end(ap);
+	exit(code);
+}
+
+static void on_signal(int sig) { stop_signal = sig; }
+
+// ---- UART timing ------------------------------------------------------------
+
+// simavr always counts a parity bit; the real chip sends start + data + optional
+// parity + stop bits, so recompute the frame time from the registers the firmware set.
+static uint32_t uart_frame_cycles(void)
+{
+	const uint8_t *d = avr->data;
+	uint32_t ubrr = (uint32_t)(d[R_UBRR0L] | ((d[R_UBRR0H] & 0x0F) << 8));
+	uint32_t per_bit = (ubrr + 1) * ((d[R_UCSR0A] & 0x02) ? 8u : 16u);
+	uint32_t ucsz = ((d[R_UCSR0C] >> 1) & 3u) | ((d[R_UCSR0B] & 0x04) ? 4u : 0u);
+	static const uint8_t databits[8] = {5, 6, 7, 8, 8, 8, 8, 9};
+	uint32_t bits = 1 + databits[ucsz] + (((d[R_UCSR0C] >> 4) & 3u) ? 1u : 0u) +
+			((d[R_UCSR0C] & 0x08) ? 2u : 1u);
+	return per_bit * bits;
+}
+
+static uint32_t uart_baud(void)
+{
+	const uint8_t *d = avr->data;
+	uint32_t ubrr = (uint32_t)(d[R_UBRR0L] | ((d[R_UBRR0H] & 0x0F) << 8));
+	return F_CPU_HZ / ((ubrr + 1) * ((d[R_UCSR0A] & 0x02) ? 8u : 16u));
+}
+
+static void sync_uart_timing(void)
+{
+	if (uart0)
+		uart0->cycles_per_byte = uart_frame_cycles();
+}
+
+static void on_uart_tx(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	sync_uart_timing();
+	uint64_t start = avr->cycle > tx.busy_until ? avr->cycle : tx.busy_until;
+	tx.busy_until = start + uart_frame_cycles();
+	if (tx.count == TX_PENDING_CAP) {
+		tx.lost++;
+		return;
+	}
+	tx_event_t *e = &tx.ev[(tx.head + tx.count) % TX_PENDING_CAP];
+	e->cycle = tx.busy_until;
+	e->byte = (uint8_t)value;
+	tx.count++;
+}
+
+static avr_cycle_count_t rx_start_next(avr_t *a, avr_cycle_count_t when, void *param);
+
+// Inject the head of the queue now if the line is free, else arm a timer for it.
+static void rx_schedule(avr_t *a)
+{
+	if (!rx.count || rx.in_flight)
+		return;
+	uint64_t at = rx.not_before[rx.head] > rx.line_free_at ? rx.not_before[rx.head]
+							       : rx.line_free_at;
+	if (at <= a->cycle)
+		rx_start_next(a, a->cycle, NULL);
+	else
+		avr_cycle_timer_register(a, at - a->cycle, rx_start_next, NULL);
+}
+
+// The real USART holds two received bytes plus one in its shift register; while
+// those are unread, each new frame overwrites the shift register (DOR). simavr's
+// FIFO is 64 deep, so enforce the limit at each stop bit. DOR0 itself is not set:
+// simavr would then reject every later byte, which the real chip does not.
+static avr_cycle_count_t rx_stop_bit(avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)param;
+	(void)when;
+	rx.in_flight = 0;
+	if (opt.overrun_model && uart0) {
+		uart_fifo_t *f = &uart0->input;
+		const unsigned m = uart_fifo_fifo_size - 1;
+		unsigned unread = (unsigned)(f->write - f->read) & m;
+		if (unread > 3) {
+			unsigned last = (f->write - 1u) & m, prev = (f->write - 2u) & m;
+			f->buffer[prev] = f->buffer[last];
+			f->write = (FIFO_CURSOR_TYPE)last;
+			rx.dropped++;
+		}
+	}
+	rx_schedule(a);
+	return 0;
+}
+
+// Start bit of the next queued byte: hand it to simavr's UART (which raises RXC one
+// frame later) and block the line for one frame time.
+static avr_cycle_count_t rx_start_next(avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)param;
+	if (!rx.count || rx.in_flight)
+		return 0;
+	uint64_t at = rx.not_before[rx.head];
+	if (at < rx.line_free_at)
+		at = rx.line_free_at;
+	if (at > when)
+		return at;
+	sync_uart_timing();
+	uint8_t b = rx.byte[rx.head];
+	rx.head = (rx.head + 1) % RX_QUEUE_CAP;
+	rx.count--;
+	uint32_t frame = uart_frame_cycles();
+	rx.line_free_at = when + frame;
+	rx.in_flight = 1;
+	avr_raise_irq(uart_in_irq, b);
+	avr_cycle_timer_register(a, frame, rx_stop_bit, NULL);
+	return 0;
+}
+
+static int rx_enqueue(uint8_t b, uint64_t not_before)
+{
+	if (rx.count == RX_QUEUE_CAP)
+		return -1;
+	uint32_t i = (rx.head + rx.count) % RX_QUEUE_CAP;
+	rx.byte[i] = b;
+	rx.not_before[i] = not_before;
+	rx.count++;
+	if (rx.count == 1)
+		rx_schedule(avr);
+	return 0;
+}
+
+static void rx_tx_reset(void)
+{
+	rx.head = rx.count = 0;
+	rx.in_flight = 0;
+	rx.line_free_at = avr->cycle;
+	tx.head = tx.count = 0;
+	tx.busy_until = avr->cycle;
+	avr_cycle_timer_cancel(avr, rx_start_next, NULL);
+	avr_cycle_timer_cancel(avr, rx_stop_bit, NULL);
+}
+
+// ---- chip setup ---------------------------------------------------------------
+
+// simavr's default sleep handler paces to the wall clock on every SLEEP; time is
+// ours to manage (lockstep: none, real time: the outer loop).
+static void no_sleep(avr_t *a, avr_cycle_count_t how_long)
+{
+	(void)a;
+	(void)how_long;
+}
+
+static void load_hex(const char *path, int is_bootloader)
+{
+	ihex_chunk_p chunks = NULL;
+	int n = read_ihex_chunks(path, &chunks);
+	if (n <= 0)
+		die(2, "cannot read Intel HEX '%s'", path);
+	for (int i = 0; i < n; i++) {
+		if (chunks[i].baseaddr + chunks[i].size > avr->flashend + 1)
+			die(2, "HEX '%s' chunk at 0x%x does not fit in flash", path,
+			    chunks[i].baseaddr);
+		memcpy(avr->flash + chunks[i].baseaddr, chunks[i].data, chunks[i].size);
+		if (is_bootloader && i == 0) {
+			avr->reset_pc = chunks[i].baseaddr; // the BOOTRST fuse
+			avr->pc = avr->reset_pc;
+		}
+	}
+	free_ihex_chunks(chunks);
+}
+
+static void load_flash_image(void)
+{
+	FILE *f = fopen(opt.flash_image, "rb");
+	if (!f)
+		return; // first run: start from the firmware/bootloader given
+	size_t n = fread(avr->flash, 1, avr->flashend + 1, f);
+	fclose(f);
+	if (n != avr->flashend + 1)
+		die(2, "--flash-image '%s' has %zu bytes, expected %u", opt.flash_image, n,
+		    avr->flashend + 1);
+}
+
+static void save_flash_image(void)
+{
+	if (!opt.flash_image || !flash_saved)
+		return;
+	if (!memcmp(flash_saved, avr->flash, avr->flashend + 1))
+		return;
+	char tmp[4096];
+	snprintf(tmp, sizeof tmp, "%s.tmp.%d", opt.flash_image, (int)getpid());
+	FILE *f = fopen(tmp, "wb");
+	if (!f) {
+		fprintf(stderr, "virtual_mega: cannot write '%s': %s\n", tmp, strerror(errno));
+		return;
+	}
+	size_t n = fwrite(avr->flash, 1, avr->flashend + 1, f);
+	if (fclose(f) != 0 || n != avr->flashend + 1 || rename(tmp, opt.flash_image) != 0) {
+		fprintf(stderr, "virtual_mega: saving flash image failed: %s\n", strerror(errno));
+		unlink(tmp);
+		return;
+	}
+	memcpy(flash_saved, avr->flash, avr->flashend + 1);
+}
+
+static int has_suffix(const char *s, const char *suf)
+{
+	size_t a = strlen(s), b = strlen(suf);
+	return a >= b && !strcasecmp(s + a - b, suf);
+}
+
+static void quiet_logger(avr_t *a, const int level, const char *fmt, va_list ap)
+{
+	// The firmware under test talks through UART bytes, not simavr's log; keep
+	// only errors (e.g. crash reasons) and never touch stdout (the protocol pipe).
+	if (level > LOG_ERROR || (a && level > a->log))
+		return;
+	vfprintf(stderr, fmt, ap);
+}
+
+static void chip_reset(void)
+{
+	avr_reset(avr);
+	avr->pc = avr->reset_pc;
+	rx_tx_reset();
+	boot_reset_count++;
+}
+
+static void setup_chip(void)
+{
+	avr_global_logger_set(quiet_logger);
+	avr = avr_make_mcu_by_name("atmega2560");
+	if (!avr)
+		die(2, "libsimavr has no atmega2560 core");
+	avr_init(avr);
+	avr->frequency = F_CPU_HZ;
+	avr->log = LOG_ERROR;
+	avr->sleep = no_sleep;
+
+	if (opt.firmware) {
+		if (has_suffix(opt.firmware, ".hex") || has_suffix(opt.firmware, ".ihex")) {
+			load_hex(opt.firmware, 0);
+		} else {
+			elf_firmware_t fw;
+			memset(&fw, 0, sizeof fw);
+			if (elf_read_firmware(opt.firmware, &fw) != 0)
+				die(2, "cannot read ELF '%s'", opt.firmware);
+			avr_load_firmware(avr, &fw);
+			avr->frequency = F_CPU_HZ; // the board's crystal, whatever the ELF says
+		}
+	}
+	if (opt.flash_image)
+		load_flash_image();
+	if (opt.bootloader)
+		load_hex(opt.bootloader, 1);
+	if (opt.flash_image) {
+		flash_saved = malloc(avr->flashend + 1);
+		if (!flash_saved)
+			die(2, "out of memory");
+		memcpy(flash_saved, avr->flash, avr->flashend + 1);
+	}
+	// Code may legitimately run anywhere in flash (bootloader, erased 0xFFFF words).
+	avr->codeend = avr->flashend;
+
+	uint32_t flags = 0;
+	avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+	uart_in_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+	avr_irq_t *out = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
+	if (!uart_in_irq || !out)
+		die(2, "UART0 IRQs not found");
+	avr_irq_register_notify(out, on_uart_tx, NULL);
+	for (avr_io_t *io = avr->io_port; io; io = io->next)
+		if (!strcmp(io->kind, "uart") && ((avr_uart_t *)io)->name == '0')
+			uart0 = (avr_uart_t *)io;
+	if (!uart0)
+		die(2, "UART0 module not found");
+	rx_tx_reset();
+}
+
+// ---- CPU stepping -------------------------------------------------------------
+
+static int halted; // interrupts off and jumping to itself, watchdog off: nothing can run again
+
+static int cpu_state(void)
+{
+	if (halted)
+		return VM_STATE_HALTED;
+	switch (avr->state) {
+	case cpu_Sleeping:
+		return VM_STATE_SLEEPING;
+	case cpu_Done:
+		return VM_STATE_DONE;
+	case cpu_Crashed:
+		return VM_STATE_CRASHED;
+	case cpu_Running:
+		return VM_STATE_RUNNING;
+	default:
+		return VM_STATE_CRASHED;
+	}
+}
+
+static int cpu_dead(void)
+{
+	int s = cpu_state();
+	return s == VM_STATE_DONE || s == VM_STATE_CRASHED || s == VM_STATE_HALTED;
+}
+
+static avr_cycle_count_t window_end(avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)a;
+	(void)when;
+	(void)param;
+	return 0;
+}
+
+// Run until the cycle counter reaches `target` (overshoot: at most one instruction).
+static void run_until(uint64_t target)
+{
+	if (cpu_dead() || avr->cycle >= target)
+		return;
+	// A timer at the window end stops a SLEEP from skipping past it.
+	avr_cycle_timer_register(avr, target - avr->cycle, window_end, NULL);
+	while (avr->cycle < target) {
+		avr_flashaddr_t pc = avr->pc;
+		avr->run(avr);
+		if (avr->state != cpu_Running && avr->state != cpu_Sleeping)
+			break;
+		if (avr->pc == pc && !avr->sreg[S_I] && avr->state == cpu_Running &&
+		    !(avr->data[R_WDTCSR] & 0x08)) {
+			halted = 1;
+			break;
+		}
+	}
+}
+
+// ---- lockstep mode ------------------------------------------------------------
+
+static int read_full(void *buf, size_t n)
+{
+	size_t got = fread(buf, 1, n, stdin);
+	return got == n ? 0 : -1;
+}
+
+static uint16_t le16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint32_t le32(const uint8_t *p)
+{
+	return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
+	       ((uint32_t)p[3] << 24);
+}
+static void put16(uint8_t *p, uint16_t v)
+{
+	p[0] = (uint8_t)v;
+	p[1] = (uint8_t)(v >> 8);
+}
+static void put32(uint8_t *p, uint32_t v)
+{
+	for (int i = 0; i < 4; i++)
+		p[i] = (uint8_t)(v >> (8 * i));
+}
+static void put64(uint8_t *p, uint64_t v)
+{
+	for (int i = 0; i < 8; i++)
+		p[i] = (uint8_t)(v >> (8 * i));
+}
+
+static void write_reply(int want_regs)
+{
+	uint32_t n_tx = 0;
+	while (n_tx < tx.count && tx.ev[(tx.head + n_tx) % TX_PENDING_CAP].cycle <= avr->cycle)
+		n_tx++;
+	uint8_t h[VM_REPLY_HEADER_LEN];
+	h[0] = VM_REPLY_MAGIC;
+	h[1] = (uint8_t)cpu_state();
+	h[2] = want_regs ? VM_REPLY_HAS_REGS : 0;
+	h[3] = 0;
+	put64(h + 4, avr->cycle);
+	put32(h + 12, avr->pc);
+	put32(h + 16, n_tx);
+	put32(h + 20, (uint32_t)rx.dropped);
+	put32(h + 24, rx.count + (uint32_t)rx.in_flight);
+	put32(h + 28, (uint32_t)boot_reset_count);
+	fwrite(h, 1, sizeof h, stdout);
+	for (uint32_t i = 0; i < n_tx; i++) {
+		tx_event_t *e = &tx.ev[tx.head];
+		uint8_t rec[9];
+		put64(rec, e->cycle);
+		rec[8] = e->byte;
+		fwrite(rec, 1, sizeof rec, stdout);
+		tx.head = (tx.head + 1) % TX_PENDING_CAP;
+		tx.count--;
+	}
+	if (want_regs) {
+		uint8_t l[2];
+		put16(l, IO_SNAPSHOT_LEN);
+		fwrite(l, 1, 2, stdout);
+		fwrite(avr->data + IO_SNAPSHOT_BASE, 1, IO_SNAPSHOT_LEN, stdout);
+	}
+	fflush(stdout);
+}
+
+static int lockstep_loop(void)
+{
+	static uint8_t chunk[65536];
+	uint64_t nominal = avr->cycle; // window boundaries never drift with overshoot
+	for (;;) {
+		uint8_t op;
+		if (stop_signal)
+			return 0;
+		if (read_full(&op, 1) != 0)
+			return stop_signal ? 0 : 0; // EOF: the host went away
+		if (op == VM_OP_QUIT)
+			return 0;
+		if (op == VM_OP_RESET) {
+			chip_reset();
+			halted = 0;
+			nominal = avr->cycle;
+			write_reply(0);
+			continue;
+		}
+		if (op != VM_OP_ADVANCE) {
+			fprintf(stderr, "virtual_mega: protocol error: unknown op 0x%02x\n", op);
+			return 1;
+		}
+		uint8_t h[7];
+		if (read_full(h, sizeof h) != 0)
+			return 1;
+		uint8_t flags = h[0];
+		uint16_t n_chunks = le16(h + 1);
+		uint32_t cycles = le32(h + 3);
+		for (uint16_t c = 0; c < n_chunks; c++) {
+			uint8_t ch[6];
+			if (read_full(ch, sizeof ch) != 0)
+				return 1;
+			uint32_t off = le32(ch);
+			uint16_t len = le16(ch + 4);
+			if (read_full(chunk, len) != 0)
+				return 1;
+			for (uint16_t i = 0; i < len; i++)
+				if (rx_enqueue(chunk[i], nominal + off) != 0) {
+					fprintf(stderr, "virtual_mega: RX queue full\n");
+					return 1;
+				}
+		}
+		nominal += cycles;
+		run_until(nominal);
+		write_reply(flags & VM_ADV_WANT_REGS);
+	}
+}
+
+// ---- real-time mode -------------------------------------------------------------
+
+static uint64_t mono_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static uint32_t speed_to_baud(speed_t s)
+{
+	static const struct {
+		speed_t s;
+		uint32_t b;
+	} t[] = {{B1200, 1200},       {B2400, 2400},       {B4800, 4800},
+		 {B9600, 9600},       {B19200, 19200},     {B38400, 38400},
+		 {B57600, 57600},     {B115200, 115200},   {B230400, 230400},
+		 {B460800, 460800},   {B500000, 500000},   {B576000, 576000},
+		 {B921600, 921600},   {B1000000, 1000000}, {B1152000, 1152000},
+		 {B1500000, 1500000}, {B2000000, 2000000}};
+	for (size_t i = 0; i < sizeof t / sizeof t[0]; i++)
+		if (t[i].s == s)
+			return t[i].b;
+	return 0;
+}
+
+static uint32_t garble_state = 0x9E3779B9u; // fixed seed: reproducible garbage
+
+static uint8_t garble(uint8_t b)
+{
+	garble_state ^= garble_state << 13;
+	garble_state ^= garble_state >> 17;
+	garble_state ^= garble_state << 5;
+	return (uint8_t)(b ^ (garble_state | 1));
+}
+
+static int realtime_loop(int master, int *exit_code)
+{
+	const uint64_t quantum_cycles = (uint64_t)opt.quantum_us * F_CPU_HZ / 1000000u;
+	const uint64_t cap_cycles = (uint64_t)opt.max_catchup_us * F_CPU_HZ / 1000000u;
+	uint64_t slips = 0, slipped_cycles = 0, attaches = 0;
+	uint64_t t0 = mono_ns();
+	uint64_t c0 = avr->cycle;
+	uint64_t last_flash_check = t0;
+	int client = 0;
+	static uint8_t out[8192];
+	size_t out_len = 0;
+
+	for (;;) {
+		if (stop_signal) {
+			*exit_code = 0;
+			printf("STATUS stopped signal=%d cycle=%llu slips=%llu slipped_us=%llu "
+			       "rx_dropped=%llu\n",
+			       (int)stop_signal, (unsigned long long)avr->cycle,
+			       (unsigned long long)slips,
+			       (unsigned long long)(slipped_cycles * 1000000u / F_CPU_HZ),
+			       (unsigned long long)rx.dropped);
+			return 0;
+		}
+		// Client attach/detach: with no slave fd open the master reports POLLHUP.
+		struct pollfd p = {.fd = master, .events = POLLIN};
+		poll(&p, 1, 0);
+		int now_client = !(p.revents & POLLHUP);
+		if (now_client != client) {
+			client = now_client;
+			out_len = 0;
+			if (client) {
+				attaches++;
+				if (opt.reset_on_open) {
+					// The board's DTR pulse: hold the chip in reset briefly so the
+					// client's open() (which flushes input) finishes before boot.
+					chip_reset();
+					halted = 0;
+					struct timespec hold = {.tv_sec = opt.reset_hold_ms / 1000,
+								.tv_nsec = (long)(opt.reset_hold_ms % 1000) *
+									   1000000L};
+					nanosleep(&hold, NULL);
+					t0 = mono_ns();
+					c0 = avr->cycle;
+				}
+			}
+			printf("CLIENT %s\n", client ? "open" : "closed");
+			fflush(stdout);
+		}
+		int garbling = 0;
+		if (client && opt.baud_check) {
+			struct termios tio;
+			if (tcgetattr(master, &tio) == 0) {
+				uint32_t host = speed_to_baud(cfgetospeed(&tio));
+				uint32_t fw = uart_baud();
+				garbling = host == 0 || (host > fw ? host - fw : fw - host) * 100 > 5 * fw;
+			}
+		}
+		if (client && (p.revents & POLLIN)) {
+			uint8_t in[512];
+			uint32_t room = RX_QUEUE_CAP - rx.count;
+			ssize_t n = read(master, in, room < sizeof in ? room : sizeof in);
+			for (ssize_t i = 0; i < n; i++)
+				rx_enqueue(garbling ? garble(in[i]) : in[i], avr->cycle);
+		}
+
+		uint64_t now = mono_ns();
+		uint64_t target = c0 + (now - t0) * (F_CPU_HZ / 1000000u) / 1000u;
+		if (target > avr->cycle + cap_cycles + quantum_cycles) {
+			// Host stall: never compress simulated time to catch up; drop the excess.
+			uint64_t excess = target - (avr->cycle + cap_cycles + quantum_cycles);
+			slips++;
+			slipped_cycles += excess;
+			c0 -= excess;
+			target -= excess;
+		}
+		run_until(target);
+
+		while (tx.count && tx.ev[tx.head].cycle <= avr->cycle) {
+			uint8_t b = tx.ev[tx.head].byte;
+			tx.head = (tx.head + 1) % TX_PENDING_CAP;
+			tx.count--;
+			if (client && out_len < sizeof out)
+				out[out_len++] = garbling ? garble(b) : b;
+		}
+		if (out_len) {
+			ssize_t w = write(master, out, out_len);
+			if (w > 0) {
+				memmove(out, out + w, out_len - (size_t)w);
+				out_len -= (size_t)w;
+			}
+		}
+
+		if (cpu_dead()) {
+			static const char *names[] = {"running", "sleeping", "done", "crashed", "halted"};
+			int s = cpu_state();
+			printf("STATUS %s cycle=%llu pc=0x%x slips=%llu\n", names[s],
+			       (unsigned long long)avr->cycle, avr->pc, (unsigned long long)slips);
+			fflush(stdout);
+			*exit_code = s == VM_STATE_DONE ? VM_EXIT_DONE
+				     : s == VM_STATE_HALTED ? VM_EXIT_HALTED
+							     : VM_EXIT_CRASHED;
+			return 0;
+		}
+
+		if (opt.flash_image && now - last_flash_check > 500000000ull) {
+			last_flash_check = now;
+			save_flash_image();
+		}
+
+		uint64_t wake = t0 + (avr->cycle - c0 + quantum_cycles) * 1000u / (F_CPU_HZ / 1000000u);
+		struct timespec ts = {.tv_sec = (time_t)(wake / 1000000000ull),
+				      .tv_nsec = (long)(wake % 1000000000ull)};
+		clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+	}
+}
+
+// ---- main ---------------------------------------------------------------------
+
+static void usage(void)
+{
+	fputs("usage: virtual_mega [--lockstep | --realtime] [options] [FIRMWARE.elf|.hex]\n"
+	      "  --bootloader HEX       load a bootloader and start at its address (BOOTRST)\n"
+	      "  --flash-image FILE     keep flash in FILE between runs\n"
+	      "  --no-reset-on-open     real time: do not reset when a client opens the pty\n"
+	      "  --reset-hold-ms N      real time: reset pulse length on open (default 20)\n"
+	      "  --no-baud-check        real time: do not garble on a baud mismatch\n"
+	      "  --no-overrun-model     allow simavr's 64-byte RX FIFO (real chip: 2)\n"
+	      "  --quantum-us N         real time: wall-clock sync quantum (default 150)\n"
+	      "  --max-catchup-us N     real time: catch-up cap after a stall (default 1000)\n",
+	      stderr);
+}
+
+static uint32_t parse_u32(const char *name, const char *s, uint32_t lo, uint32_t hi)
+{
+	char *end;
+	errno = 0;
+	unsigned long v = strtoul(s, &end, 0);
+	if (errno || *end || !*s || v < lo || v > hi)
+		die(2, "%s: expected an integer in [%u, %u], got '%s'", name, lo, hi, s);
+	return (uint32_t)v;
+}
+
+int main(int argc, char **argv)
+{
+	enum {
+		O_LOCKSTEP = 256,
+		O_REALTIME,
+		O_BOOT,
+		O_IMAGE,
+		O_NORESET,
+		O_HOLD,
+		O_NOBAUD,
+		O_NOOVR,
+		O_QUANTUM,
+		O_CATCHUP
+	};
+	static const struct option lo[] = {{"lockstep", no_argument, 0, O_LOCKSTEP},
+					   {"realtime", no_argument, 0, O_REALTIME},
+					   {"bootloader", required_argument, 0, O_BOOT},
+					   {"flash-image", required_argument, 0, O_IMAGE},
+					   {"no-reset-on-open", no_argument, 0, O_NORESET},
+					   {"reset-hold-ms", required_argument, 0, O_HOLD},
+					   {"no-baud-check", no_argument, 0, O_NOBAUD},
+					   {"no-overrun-model", no_argument, 0, O_NOOVR},
+					   {"quantum-us", required_argument, 0, O_QUANTUM},
+					   {"max-catchup-us", required_argument, 0, O_CATCHUP},
+					   {"help", no_argument, 0, 'h'},
+					   {0, 0, 0, 0}};
+	int c;
+	while ((c = getopt_long(argc, argv, "h", lo, NULL)) != -1) {
+		switch (c) {
+		case O_LOCKSTEP: opt.mode = MODE_LOCKSTEP; break;
+		case O_REALTIME: opt.mode = MODE_REALTIME; break;
+		case O_BOOT: opt.bootloader = optarg; break;
+		case O_IMAGE: opt.flash_image = optarg; break;
+		case O_NORESET: opt.reset_on_open = 0; break;
+		case O_HOLD: opt.reset_hold_ms = parse_u32("--reset-hold-ms", optarg, 0, 5000); break;
+		case O_NOBAUD: opt.baud_check = 0; break;
+		case O_NOOVR: opt.overrun_model = 0; break;
+		case O_QUANTUM: opt.quantum_us = parse_u32("--quantum-us", optarg, 10, 100000); break;
+		case O_CATCHUP:
+			opt.max_catchup_us = parse_u32("--max-catchup-us", optarg, 0, 10000000);
+			break;
+		case 'h': usage(); return 0;
+		default: usage(); return 2;
+		}
+	}
+	if (optind < argc)
+		opt.firmware = argv[optind++];
+	if (optind < argc)
+		die(2, "unexpected argument '%s'", argv[optind]);
+	if (!opt.firmware && !opt.bootloader && !opt.flash_image)
+		die(2, "no firmware: give FIRMWARE, --bootloader or --flash-image");
+
+	struct sigaction sa;
+	memset(&sa, 0, sizeof sa);
+	sa.sa_handler = on_signal; // no SA_RESTART: a blocking read returns EINTR
+	sigaction(SIGINT, &sa, NULL);
+	sigaction(SIGTERM, &sa, NULL);
+	signal(SIGPIPE, SIG_IGN);
+
+	setup_chip();
+	int rc = 0;
+	if (opt.mode == MODE_LOCKSTEP) {
+		static char obuf[1 << 16];
+		setvbuf(stdout, obuf, _IOFBF, sizeof obuf);
+		rc = lockstep_loop();
+	} else {
+		prctl(PR_SET_TIMERSLACK, 1UL);
+		int master, slave;
+		if (openpty(&master, &slave, NULL, NULL, NULL) != 0)
+			die(2, "openpty: %s", strerror(errno));
+		struct termios tio;
+		tcgetattr(slave, &tio);
+		cfmakeraw(&tio);
+		cfsetspeed(&tio, B1000000);
+		tcsetattr(slave, TCSANOW, &tio);
+		// Closing our slave fd makes the master report POLLHUP until a client opens
+		// the pty: that edge is the board's DTR auto-reset.
+		printf("PTY %s\n", ttyname(slave));
+		fflush(stdout);
+		close(slave);
+		fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
+		int code = 0;
+		realtime_loop(master, &code);
+		close(master);
+		rc = code;
+	}
+	save_flash_image();
+	fflush(stdout);
+	avr_terminate(avr);
+	return rc;
+}
