@@ -7,6 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
@@ -117,7 +118,7 @@ def plot_run(
             ax.axvline(t[fell[0]], color="tab:red", lw=1.2, ls="--")
         ax.set_ylabel(ylabel)
         ax.grid(True, lw=0.3)
-        if len(ax.lines) > 1 or ylabel.startswith("lean ("):
+        if len(ax.lines) > 1:
             ax.legend(loc="upper right", fontsize=7)
     lean_ax, effort_ax = axes[0], axes[2]
     limits = _limit_lines(criteria)
@@ -174,6 +175,8 @@ def plot_run(
     written = []
     for fmt in formats:
         p = out / f"{stem}.{fmt}"
-        fig.savefig(p, format=fmt, dpi=120)
+        # Real text in the SVG: searchable, and labels stay crisp when the page zooms.
+        with rc_context({"svg.fonttype": "none"}):
+            fig.savefig(p, format=fmt, dpi=120)
         written.append(p)
     return written
