@@ -121,6 +121,9 @@ class Trace:
                 raise TraceError(
                     f"column {spec.name!r}: length {arr.shape[0]} differs from 't' ({length})"
                 )
+            if arr.flags.writeable:
+                # Own a frozen copy: freezing the caller's array in place would surprise them.
+                arr = arr.copy()
             arr = np.ascontiguousarray(arr)
             arr.setflags(write=False)
             cols[spec.name] = arr
