@@ -56,4 +56,44 @@ const char *ctl_name(ctl_id_t id);
 /* sizeof(ctl_t), for host code that allocates the state (ctypes). */
 uint16_t ctl_sizeof(void);
 
+/* RIBTC network access in SI units, for tests and the ctypes reference check.
+ * q: 8x3 row-major (q_k0 N·m, q_k1 N·m/rad, q_k2 N·m·s/rad); m, v, r: 2x8
+ * row-major (input i = 0 for e1, 1 for e2; field k). Values are quantised to the
+ * internal formats and clamped to their ranges on set; c must be a RIBTC. */
+void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float *y_prev);
+void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, const float *r,
+                   float y_prev);
+
+/* ---- Flywheel torque -> H-bridge duty ------------------------------------------
+ * Inverse of the quasi-static motor model V = R·i + K_e·N·ω, τ_F = N·K_t·i:
+ *   duty = clamp(τ_F, ±tau_max)·duty_per_nm + bemf_duty·ω_wheel, then clamp ±1.
+ * Defaults (4 · 0.14 N·m/A, 0.9 Ω, 48 V): duty_per_nm = R/(N·K_t·V) = 0.0335,
+ * bemf_duty = K_e·N/V = 0.01167 s/rad; pass ω_wheel = 0 when the wheel speed is not
+ * measured (stall mapping). duty_per_nm = 1/tau_max, bemf_duty = 0 gives the plain
+ * linear mapping duty = τ_F/τ_max. */
+typedef struct {
+    float tau_max;     /* N·m */
+    float duty_per_nm; /* 1/(N·m) */
+    float bemf_duty;   /* duty per rad/s of flywheel speed relative to the body */
+} ctl_duty_map_t;
+
+void ctl_duty_map_default(ctl_duty_map_t *d);
+float ctl_torque_to_duty(const ctl_duty_map_t *d, float tau_F, float wheel_speed);
+
+/* ---- Drive position loop (moving balance) ---------------------------------------
+ * PID on the forward position x (m, from the drive encoder) -> drive duty in
+ * [-duty_max, duty_max]; derivative on the measurement through a first-order
+ * filter (time constant tf), integrator clamped to ±i_limit duty (anti-windup). */
+typedef struct {
+    float kp, ki, kd;   /* duty/m, duty/(m·s), duty·s/m */
+    float tf;           /* s */
+    float duty_max, i_limit;
+    float integ, x_prev, v_f; /* state */
+    uint8_t primed;
+} ctl_drive_t;
+
+void ctl_drive_init(ctl_drive_t *d);
+void ctl_drive_reset(ctl_drive_t *d);
+float ctl_drive_step(ctl_drive_t *d, float x_ref, float x, float dt);
+
 #endif

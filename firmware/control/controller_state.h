@@ -1,6 +1,7 @@
-/* State of one controller instance: the active law's id, the limits every law
+/* State of one controller instance: the active law's id, the limit every law
  * shares, and a union of per-law states. Fixed size, no heap: the firmware keeps
- * one static ctl_t; host code (ctypes, tests) can ask ctl_sizeof() for its size.
+ * one static ctl_t; host code (ctypes, tests) asks ctl_sizeof() for its size.
+ * Formats and parameter indices: docs/controllers.md.
  *
  * Included from controller.h; do not include it directly.
  */
@@ -9,18 +10,66 @@
 
 #include <stdint.h>
 
-/* PID on the lean error, float (a handful of operations: ~2 k cycles on AVR). */
+/* PID on the lean error, float (a handful of operations). */
 typedef struct {
     float kp, ki, kd;  /* N·m/rad, N·m/(rad·s), N·m·s/rad */
     float i_limit;     /* |ki·∫e| clamp, N·m (anti-windup) */
     float integ;       /* ∫e dt, rad·s */
 } ctl_pid_t;
 
+/* 3x3 Gaussian grid on (e, θ̇) shared by the two fuzzy laws. */
+#define CTL_FZ_N 3
+typedef struct {
+    float a_th, a_dth;                 /* outer centres, rad and rad/s (centres -a, 0, a) */
+    float kp, kd;                      /* small-signal slope the singletons are built for */
+    float out[CTL_FZ_N][CTL_FZ_N];     /* singleton consequents, N·m */
+} ctl_fuzzy_t;
+
+typedef struct {
+    float a_th, a_dth;                 /* as ctl_fuzzy_t */
+    float p[CTL_FZ_N], d[CTL_FZ_N];    /* rule i,j: u = p[i]·e + d[j]·θ̇ (centre index 1) */
+} ctl_tsfuzzy_t;
+
+#define CTL_EL_H 4
+typedef struct {
+    float kp, kd;                      /* small-signal PD the output weights are solved for */
+    float th_s, dth_s;                 /* input scales, rad and rad/s */
+    float ctx;                         /* context (recurrent) weight, same for each unit */
+    float w[CTL_EL_H][2];              /* input weights */
+    float vout[CTL_EL_H];              /* output weights, N·m */
+    float h[CTL_EL_H];                 /* context layer = hidden outputs of the previous step */
+} ctl_elman_t;
+
+/* RIBTC: 2 inputs x 8 receptive fields, fixed point (see docs/controllers.md). */
+#define CTL_RB_NI 2
+#define CTL_RB_NF 8
+typedef struct {
+    int32_t q[CTL_RB_NF][3];           /* TSK consequents, Q5.26 (N·m, N·m/rad, N·m·s/rad) */
+    int32_t m[CTL_RB_NI][CTL_RB_NF];   /* centres, Q2.29 (rad, rad/s) */
+    int32_t v[CTL_RB_NI][CTL_RB_NF];   /* widths, Q2.29 */
+    int32_t r[CTL_RB_NI][CTL_RB_NF];   /* recurrent weights, r·2^34 (rad/(N·m)) */
+    int16_t w[CTL_RB_NI][CTL_RB_NF];   /* 1/v, Q6.9, tracked by Newton steps */
+    int16_t y_prev;                    /* y(N-1), Q7.8 N·m */
+    uint8_t set;                       /* initial-value set: 0 simulation, 1 experimental */
+    uint8_t adapt;                     /* bit mask of enabled laws: 1 q, 2 m, 4 v, 8 r */
+    uint8_t amortise;                  /* 1: m,v on even steps, r on odd steps (doubled dt) */
+    uint8_t phase;                     /* step parity for amortise */
+    float k1, delta, kr;               /* kr = (δ²+1)/(2δ²) cached */
+    float mu[4], eps;                  /* μ_q, μ_m, μ_v, μ_r; ε of η_s = μ_s/(ε+‖Q_s‖²) */
+    float v_floor;                     /* rad */
+    float y;                           /* last network output y, N·m (diagnostic) */
+    float u_r;                         /* last robust term u_R, N·m (diagnostic) */
+} ctl_ribtc_t;
+
 struct ctl {
     uint8_t id;      /* ctl_id_t of the active law */
-    float tau_max;   /* output clamp |tau_F| ≤ tau_max, N·m (motor+driver limit) */
+    float tau_max;   /* output clamp |tau_F| <= tau_max, N·m (motor+driver limit) */
     union {
         ctl_pid_t pid;
+        ctl_fuzzy_t fuzzy;
+        ctl_tsfuzzy_t tsfuzzy;
+        ctl_elman_t elman;
+        ctl_ribtc_t ribtc;
     } u;
 };
 typedef struct ctl ctl_t;

@@ -9,4 +9,23 @@ void pid_reset(ctl_pid_t *p);
 int pid_set_param(ctl_pid_t *p, uint8_t index, float v);
 float pid_step(ctl_pid_t *p, const ctl_meas_t *m);
 
+void fuzzy_defaults(ctl_fuzzy_t *f);
+int fuzzy_set_param(ctl_fuzzy_t *f, uint8_t index, float v);
+float fuzzy_step(ctl_fuzzy_t *f, const ctl_meas_t *m);
+
+void tsfuzzy_defaults(ctl_tsfuzzy_t *f);
+int tsfuzzy_set_param(ctl_tsfuzzy_t *f, uint8_t index, float v);
+float tsfuzzy_step(ctl_tsfuzzy_t *f, const ctl_meas_t *m);
+
+void elman_defaults(ctl_elman_t *n);
+void elman_reset(ctl_elman_t *n);
+int elman_set_param(ctl_elman_t *n, uint8_t index, float v);
+float elman_step(ctl_elman_t *n, const ctl_meas_t *m);
+
+void ribtc_defaults(ctl_ribtc_t *p);
+void ribtc_load_network(ctl_ribtc_t *p);
+void ribtc_reset(ctl_ribtc_t *p);
+int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v);
+float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *m);
+
 #endif
