@@ -111,26 +111,42 @@ void ribtc_reset(ctl_ribtc_t *p) { ribtc_load_network(p); }
 int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
 {
     switch (index) {
-    case 0: if (!(v > 0.0f && v <= 100.0f)) return -2; p->k1 = v; return 0;
-    case 1: if (!(v >= 0.05f && v <= 100.0f)) return -2; p->delta = v; update_kr(p); return 0;
+    case 0:
+        if (!(v > 0.0f && v <= 100.0f)) return -2;
+        p->k1 = v;
+        return 0;
+    case 1:
+        if (!(v >= 0.05f && v <= 100.0f)) return -2;
+        p->delta = v;
+        update_kr(p);
+        return 0;
     case 2: case 3: case 4: case 5:
         if (!(v >= 0.0f && v <= 1e5f)) return -2;
         p->mu[index - 2] = v;
         return 0;
-    case 6: if (!(v >= 1e-3f && v <= 1e6f)) return -2; p->eps = v; return 0;
+    case 6:
+        if (!(v >= 1e-3f && v <= 1e6f)) return -2;
+        p->eps = v;
+        return 0;
     case 7:
         if (!(v >= 0.02f && v <= 1.0f)) return -2; /* 1/v must fit Q6.9 */
-        p->v_floor = v; return 0;
+        p->v_floor = v;
+        return 0;
     case 8:
         if (!(v == 0.0f || v == 1.0f)) return -2;
-        p->set = (uint8_t)v; set_defaults_of_set(p); return 0;
+        p->set = (uint8_t)v;
+        set_defaults_of_set(p);
+        return 0;
     case 9:
         if (!(v >= 0.0f && v <= 15.0f) || v != (float)(uint8_t)v) return -2;
         p->adapt = (uint8_t)v;
         return 0;
     case 10:
-        if (!(v == 0.0f || v == 1.0f)) return -2; p->amortise = (uint8_t)v; return 0;
-    default: return -1;
+        if (!(v == 0.0f || v == 1.0f)) return -2;
+        p->amortise = (uint8_t)v;
+        return 0;
+    default:
+        return -1;
     }
 }
 
