@@ -1,0 +1,22 @@
+/* Timer1: the 1.5 ms control tick and the cycle counter. Timer4: motor PWM. */
+#ifndef HAL_TIMERS_H
+#define HAL_TIMERS_H
+
+#include <stdint.h>
+
+#define HAL_PERIOD_CYCLES 24000u /* 1.5 ms at 16 MHz */
+
+void tick_init(void);
+/* Ticks since boot (Timer1 compare matches), read atomically. */
+uint32_t tick_count(void);
+/* CPU cycles since boot, modulo 2^32: ticks · 24000 + TCNT1, consistent even when
+ * the compare match is pending but not yet serviced. */
+uint32_t cycles_now(void);
+
+/* Motor PWM: 8-bit phase-correct, clk/64 → 490 Hz; signed duty −255..255. */
+void pwm_init(void);
+void pwm_write(int16_t duty_lean, int16_t duty_drive);
+/* The signed duties as they stand in the compare registers and direction pins. */
+void pwm_readback(int16_t *duty_lean, int16_t *duty_drive);
+
+#endif
