@@ -19,9 +19,10 @@ import signal
 import struct
 import subprocess
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -73,10 +74,11 @@ PWM_REGISTERS: dict[str, tuple[int, int]] = {
     "OCR5A": (0x128, 2),
     "OCR5B": (0x12A, 2),
     "OCR5C": (0x12C, 2),
-    **{f"PORT{p}": (a, 1) for p, a in zip("ABCDEFG", (0x22, 0x25, 0x28, 0x2B, 0x2E, 0x31, 0x34))},
-    **{f"DDR{p}": (a, 1) for p, a in zip("ABCDEFG", (0x21, 0x24, 0x27, 0x2A, 0x2D, 0x30, 0x33))},
-    **{f"PORT{p}": (a, 1) for p, a in zip("HJKL", (0x102, 0x105, 0x108, 0x10B))},
-    **{f"DDR{p}": (a, 1) for p, a in zip("HJKL", (0x101, 0x104, 0x107, 0x10A))},
+    # Ports: PINx, DDRx, PORTx triplets from 0x20 (A..G) and 0x100 (H, J, K, L).
+    **{f"DDR{p}": (0x21 + 3 * i, 1) for i, p in enumerate("ABCDEFG")},
+    **{f"PORT{p}": (0x22 + 3 * i, 1) for i, p in enumerate("ABCDEFG")},
+    **{f"DDR{p}": (0x101 + 3 * i, 1) for i, p in enumerate("HJKL")},
+    **{f"PORT{p}": (0x102 + 3 * i, 1) for i, p in enumerate("HJKL")},
 }
 
 
@@ -139,7 +141,9 @@ def harness_path() -> Path:
     """The harness binary: $VIRTUAL_MEGA_BIN, else firmware/build/virtual_mega."""
     p = Path(os.environ.get(HARNESS_ENV, DEFAULT_HARNESS))
     if not p.is_file() or not os.access(p, os.X_OK):
-        raise HarnessError(f"{HARNESS_ENV}: no executable harness at {p} (run `make -C firmware sim`)")
+        raise HarnessError(
+            f"{HARNESS_ENV}: no executable harness at {p} (run `make -C firmware sim`)"
+        )
     return p
 
 
@@ -174,7 +178,7 @@ class _Process:
         rc = self.proc.poll()
         return HarnessError(f"harness {what} (exit code {rc}): {self.stderr_text() or 'no stderr'}")
 
-    def stop(self, timeout: float) -> int:
+    def terminate(self, timeout: float) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -182,10 +186,18 @@ class _Process:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
-            if f is not None:
-                f.close()
         return self.proc.returncode
+
+    def close_pipes(self) -> None:
+        self.stderr_text()
+        for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
+            if f is not None and not f.closed:
+                f.close()
+
+    def stop(self, timeout: float) -> int:
+        rc = self.terminate(timeout)
+        self.close_pipes()
+        return rc
 
 
 class LockstepMega:
@@ -329,7 +341,13 @@ class LockstepMega:
 class RealtimeMega:
     """A virtual Mega throttled to the wall clock, UART0 on `pty_path`."""
 
-    EXIT_REASONS = {0: "stopped", 2: "bad arguments or firmware", 3: "done", 4: "crashed", 5: "halted"}
+    EXIT_REASONS: ClassVar[dict[int, str]] = {
+        0: "stopped",
+        2: "bad arguments or firmware",
+        3: "done",
+        4: "crashed",
+        5: "halted",
+    }
 
     def __init__(self, proc: _Process, timeout: float) -> None:
         self._p = proc
@@ -372,6 +390,9 @@ class RealtimeMega:
         return self._p.proc.pid
 
     def _pump(self) -> None:
+        stdout = self._p.proc.stdout
+        if stdout is None or stdout.closed:
+            return
         try:
             while chunk := os.read(self._out, 65536):
                 self._partial += chunk
@@ -380,7 +401,7 @@ class RealtimeMega:
         *lines, self._partial = self._partial.split(b"\n")
         self._lines += [ln.decode(errors="replace") for ln in lines]
 
-    def _wait_line(self, pred, timeout: float) -> str:  # noqa: ANN001
+    def _wait_line(self, pred: Callable[[str], bool], timeout: float) -> str:
         deadline = time.monotonic() + timeout
         seen = 0
         while True:
@@ -419,8 +440,9 @@ class RealtimeMega:
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGTERM, wait; returns the exit code (0 for a clean stop)."""
-        rc = self._p.stop(timeout)
+        rc = self._p.terminate(timeout)
         self._pump()
+        self._p.close_pipes()
         return rc
 
     def __enter__(self) -> RealtimeMega:

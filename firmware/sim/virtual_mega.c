@@ -13,6 +13,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/inotify.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
@@ -468,7 +469,8 @@ static void put64(uint8_t *p, uint64_t v)
 
 static void write_reply(int want_regs)
 {
-	uint32_t n_tx = 0;
+	// A stopped CPU leaves its UART shifting out what it was given: deliver it all.
+	uint32_t n_tx = cpu_dead() ? tx.count : 0;
 	while (n_tx < tx.count && tx.ev[(tx.head + n_tx) % TX_PENDING_CAP].cycle <= avr->cycle)
 		n_tx++;
 	uint8_t h[VM_REPLY_HEADER_LEN];
@@ -586,15 +588,16 @@ static uint8_t garble(uint8_t b)
 	return (uint8_t)(b ^ (garble_state | 1));
 }
 
-static int realtime_loop(int master, int *exit_code)
+static int realtime_loop(int master, int watch, int *exit_code)
 {
 	const uint64_t quantum_cycles = (uint64_t)opt.quantum_us * F_CPU_HZ / 1000000u;
 	const uint64_t cap_cycles = (uint64_t)opt.max_catchup_us * F_CPU_HZ / 1000000u;
-	uint64_t slips = 0, slipped_cycles = 0, attaches = 0;
+	uint64_t slips = 0, slipped_cycles = 0;
 	uint64_t t0 = mono_ns();
 	uint64_t c0 = avr->cycle;
 	uint64_t last_flash_check = t0;
 	int client = 0;
+	int open_count = 0;
 	static uint8_t out[8192];
 	size_t out_len = 0;
 
@@ -609,31 +612,49 @@ static int realtime_loop(int master, int *exit_code)
 			       (unsigned long long)rx.dropped);
 			return 0;
 		}
-		// Client attach/detach: with no slave fd open the master reports POLLHUP.
+		// Client attach/detach from inotify open/close events on the slave: a close
+		// and re-open within one quantum still counts as a new open (DTR pulse).
+		int opened = 0;
+		for (;;) {
+			char evbuf[4096] __attribute__((aligned(__alignof__(struct inotify_event))));
+			ssize_t n = read(watch, evbuf, sizeof evbuf);
+			if (n <= 0)
+				break;
+			for (char *q = evbuf; q < evbuf + n;) {
+				struct inotify_event *ev = (struct inotify_event *)q;
+				if (ev->mask & IN_OPEN) {
+					open_count++;
+					opened = 1;
+				}
+				if ((ev->mask & (IN_CLOSE_WRITE | IN_CLOSE_NOWRITE)) && open_count > 0)
+					open_count--;
+				q += sizeof *ev + ev->len;
+			}
+		}
 		struct pollfd p = {.fd = master, .events = POLLIN};
 		poll(&p, 1, 0);
-		int now_client = !(p.revents & POLLHUP);
-		if (now_client != client) {
-			client = now_client;
+		int now_client = open_count > 0 || opened;
+		if (opened) {
 			out_len = 0;
-			if (client) {
-				attaches++;
-				if (opt.reset_on_open) {
-					// The board's DTR pulse: hold the chip in reset briefly so the
-					// client's open() (which flushes input) finishes before boot.
-					chip_reset();
-					halted = 0;
-					struct timespec hold = {.tv_sec = opt.reset_hold_ms / 1000,
-								.tv_nsec = (long)(opt.reset_hold_ms % 1000) *
-									   1000000L};
-					nanosleep(&hold, NULL);
-					t0 = mono_ns();
-					c0 = avr->cycle;
-				}
+			if (opt.reset_on_open) {
+				// The board's DTR pulse: hold the chip in reset briefly so the
+				// client's open() (which flushes input) finishes before boot.
+				chip_reset();
+				halted = 0;
+				struct timespec hold = {.tv_sec = opt.reset_hold_ms / 1000,
+							.tv_nsec = (long)(opt.reset_hold_ms % 1000) * 1000000L};
+				nanosleep(&hold, NULL);
+				t0 = mono_ns();
+				c0 = avr->cycle;
 			}
-			printf("CLIENT %s\n", client ? "open" : "closed");
+			printf("CLIENT open\n");
+			fflush(stdout);
+		} else if (client && !now_client) {
+			out_len = 0;
+			printf("CLIENT closed\n");
 			fflush(stdout);
 		}
+		client = now_client;
 		int garbling = 0;
 		if (client && opt.baud_check) {
 			struct termios tio;
@@ -663,7 +684,7 @@ static int realtime_loop(int master, int *exit_code)
 		}
 		run_until(target);
 
-		while (tx.count && tx.ev[tx.head].cycle <= avr->cycle) {
+		while (tx.count && (tx.ev[tx.head].cycle <= avr->cycle || cpu_dead())) {
 			uint8_t b = tx.ev[tx.head].byte;
 			tx.head = (tx.head + 1) % TX_PENDING_CAP;
 			tx.count--;
@@ -803,14 +824,21 @@ int main(int argc, char **argv)
 		cfmakeraw(&tio);
 		cfsetspeed(&tio, B1000000);
 		tcsetattr(slave, TCSANOW, &tio);
-		// Closing our slave fd makes the master report POLLHUP until a client opens
-		// the pty: that edge is the board's DTR auto-reset.
-		printf("PTY %s\n", ttyname(slave));
-		fflush(stdout);
+		// Our slave fd is closed so that nothing but a client holds the pty open;
+		// the client's open() is the board's DTR auto-reset.
+		const char *path = ttyname(slave);
+		if (!path)
+			die(2, "ttyname: %s", strerror(errno));
 		close(slave);
+		int watch = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
+		if (watch < 0 || inotify_add_watch(watch, path, IN_OPEN | IN_CLOSE) < 0)
+			die(2, "inotify on %s: %s", path, strerror(errno));
+		printf("PTY %s\n", path);
+		fflush(stdout);
 		fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
 		int code = 0;
-		realtime_loop(master, &code);
+		realtime_loop(master, watch, &code);
+		close(watch);
 		close(master);
 		rc = code;
 	}
