@@ -1,0 +1,470 @@
+/* The firmware runtime on the host build, driven with a simulated clock: frames in
+ * through rt_rx, one rt_step + rt_report per simulated 1.5 ms period, frames out
+ * decoded with the real codec. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <cmocka.h>
+
+#include <string.h>
+
+#include "protocol/protocol.h"
+#include "runtime/convert.h"
+#include "runtime/runtime.h"
+
+/* ---- capture of the frames the runtime emits ----------------------------------- */
+#define MAX_OUT 64
+typedef struct {
+    proto_decoder_t dec;
+    proto_msg_t msgs[MAX_OUT];
+    int n;
+    uint8_t refuse; /* emulate a full TX buffer */
+} sink_t;
+
+static uint8_t sink_emit(void *ctx, const uint8_t *frame, uint8_t len)
+{
+    sink_t *s = ctx;
+    if (s->refuse) return 0;
+    assert_int_equal(frame[len - 1], 0);
+    for (uint8_t i = 0; i < len; i++) {
+        proto_msg_t m;
+        int r = proto_decoder_feed(&s->dec, frame[i], &m);
+        if (r >= 0) {
+            assert_int_equal(r, PROTO_OK);
+            assert_true(s->n < MAX_OUT);
+            s->msgs[s->n++] = m;
+        }
+    }
+    return 1;
+}
+
+static uint8_t real_ok = 1;
+static uint8_t sink_source(void *ctx, uint8_t source)
+{
+    (void)ctx;
+    return source == PROTO_SOURCE_REAL && !real_ok ? 1 : 0;
+}
+
+typedef struct {
+    rt_t rt;
+    sink_t sink;
+    uint16_t seq;
+    uint32_t sim_cycles; /* simulated clock */
+} rig_t;
+
+static rig_t *rig_new(uint8_t reset_cause)
+{
+    static rig_t r;
+    memset(&r, 0, sizeof r);
+    proto_decoder_init(&r.sink.dec);
+    rt_io_t io = {sink_emit, sink_source, &r.sink};
+    rt_init(&r.rt, reset_cause, &io);
+    return &r;
+}
+
+static void send(rig_t *r, const proto_msg_t *m)
+{
+    uint8_t buf[PROTO_MAX_FRAME];
+    uint8_t n = proto_encode(m, buf);
+    assert_true(n > 0);
+    rt_rx(&r->rt, buf, n);
+}
+
+static void send_sensor(rig_t *r, int16_t incl, int16_t gyro, int32_t enc)
+{
+    proto_msg_t m = {.type = MSG_SENSOR};
+    m.u.sensor.seq = ++r->seq;
+    m.u.sensor.incl_raw = incl;
+    m.u.sensor.gyro_raw = gyro;
+    m.u.sensor.enc_raw = enc;
+    send(r, &m);
+}
+
+/* Sends CONFIG and returns the ACK's error code. */
+static uint8_t config(rig_t *r, uint8_t op, uint8_t index, float value)
+{
+    static uint8_t token;
+    proto_msg_t m = {.type = MSG_CONFIG};
+    m.u.config.token = ++token;
+    m.u.config.op = op;
+    m.u.config.index = index;
+    m.u.config.value = value;
+    int before = r->sink.n;
+    send(r, &m);
+    assert_true(r->sink.n > before);
+    const proto_msg_t *a = &r->sink.msgs[before];
+    assert_int_equal(a->type, MSG_ACK);
+    assert_int_equal(a->u.ack.token, token);
+    assert_int_equal(a->u.ack.op, op);
+    return a->u.ack.err;
+}
+
+/* One simulated period: step, then report with a cycle count taken from the
+ * simulated clock. Returns the ACTUATOR frame. */
+static proto_actuator_t period(rig_t *r, uint32_t step_cycles)
+{
+    r->sink.n = 0;
+    rt_out_t o = rt_step(&r->rt, NULL, 0);
+    r->sim_cycles += RT_PERIOD_CYCLES;
+    rt_report(&r->rt, step_cycles, 0, o.duty_lean, o.duty_drive);
+    assert_true(r->sink.n >= 1);
+    assert_int_equal(r->sink.msgs[0].type, MSG_ACTUATOR);
+    assert_int_equal(r->sink.msgs[0].u.actuator.duty_lean, o.duty_lean);
+    return r->sink.msgs[0].u.actuator;
+}
+
+static const proto_msg_t *find(const rig_t *r, uint8_t type)
+{
+    for (int i = 0; i < r->sink.n; i++)
+        if (r->sink.msgs[i].type == type) return &r->sink.msgs[i];
+    return NULL;
+}
+
+/* 2° of lean: 2 · 16384 / 90 counts. */
+#define INCL_2DEG 364
+
+/* ---- tests ------------------------------------------------------------------------ */
+static void test_boot_hello(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(r->sink.n, 1);
+    const proto_hello_t *h = &r->sink.msgs[0].u.hello;
+    assert_int_equal(r->sink.msgs[0].type, MSG_HELLO);
+    assert_int_equal(h->reset_cause, PROTO_RESET_POWER_ON);
+    assert_int_equal(h->sensor_source, PROTO_SOURCE_HIL);
+    assert_int_equal(h->active_controller, CTL_PID);
+    assert_string_equal(h->build_id, BUILD_ID);
+    assert_true(h->n_controllers >= 1);
+    assert_int_equal(h->controllers[0].id, CTL_PID);
+    assert_string_equal(h->controllers[0].name, "pid");
+}
+
+static void test_watchdog_reset_reported(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_WATCHDOG);
+    assert_int_equal(r->sink.n, 2);
+    assert_int_equal(r->sink.msgs[1].type, MSG_FAULT);
+    assert_int_equal(r->sink.msgs[1].u.fault.code, FAULT_WATCHDOG_RESET);
+    assert_int_equal(r->sink.msgs[1].u.fault.detail, PROTO_RESET_WATCHDOG);
+}
+
+static void test_hello_on_request(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_EXTERNAL);
+    r->sink.n = 0;
+    assert_int_equal(config(r, CFG_REQUEST_HELLO, 0, 0.0f), CFG_OK);
+    const proto_msg_t *h = find(r, MSG_HELLO);
+    assert_non_null(h);
+    assert_int_equal(h->u.hello.reset_cause, PROTO_RESET_EXTERNAL);
+}
+
+static void test_disarmed_at_boot_duty_zero(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    for (int i = 0; i < 20; i++) {
+        send_sensor(r, (int16_t)(i * 300 - 3000), (int16_t)(i * 500 - 5000), i * 1000);
+        proto_actuator_t a = period(r, 1000);
+        assert_int_equal(a.duty_lean, 0);
+        assert_int_equal(a.duty_drive, 0);
+        assert_false(a.status & PROTO_ST_ARMED);
+        assert_false(a.status & PROTO_ST_FAULT);
+    }
+}
+
+static void test_arm_drives_with_correct_sign_and_echoes_seq(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    proto_actuator_t a = period(r, 1234);
+    assert_true(a.status & PROTO_ST_ARMED);
+    assert_int_equal(a.seq, r->seq);
+    assert_int_equal(a.cycles, 1234);
+    assert_true(a.duty_lean > 0); /* positive lean is brought back with positive duty */
+    send_sensor(r, -INCL_2DEG, 0, 0);
+    a = period(r, 1234);
+    assert_int_equal(a.seq, r->seq);
+    assert_true(a.duty_lean < 0);
+    assert_false(a.status & PROTO_ST_STALE);
+}
+
+static void test_sequence_echo_uses_latest_sample(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    send_sensor(r, 0, 0, 0);
+    send_sensor(r, 0, 0, 0);
+    send_sensor(r, 0, 0, 0);
+    proto_actuator_t a = period(r, 0);
+    assert_int_equal(a.seq, 3);
+    a = period(r, 0); /* no new sample: same seq, flagged stale */
+    assert_int_equal(a.seq, 3);
+    assert_true(a.status & PROTO_ST_STALE);
+}
+
+static void test_sensor_timeout_faults_within_3_periods_and_latches(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    assert_true(period(r, 0).duty_lean != 0);
+    /* The host stops: periods 1 and 2 reuse the sample, the 3rd cuts the motors. */
+    proto_actuator_t a = period(r, 0);
+    assert_true(a.duty_lean != 0 && (a.status & PROTO_ST_STALE));
+    a = period(r, 0);
+    assert_true(a.duty_lean != 0);
+    a = period(r, 0);
+    assert_int_equal(a.duty_lean, 0);
+    assert_int_equal(a.duty_drive, 0);
+    assert_true(a.status & PROTO_ST_FAULT);
+    const proto_msg_t *f = find(r, MSG_FAULT);
+    assert_non_null(f);
+    assert_int_equal(f->u.fault.code, FAULT_SENSOR_TIMEOUT);
+    assert_int_equal(f->u.fault.detail, RT_SENSOR_TIMEOUT_PERIODS);
+    /* Latched: fresh samples do not bring the motors back, and FAULT is sent once. */
+    for (int i = 0; i < 5; i++) {
+        send_sensor(r, INCL_2DEG, 0, 0);
+        a = period(r, 0);
+        assert_int_equal(a.duty_lean, 0);
+        assert_true(a.status & PROTO_ST_FAULT);
+        assert_null(find(r, MSG_FAULT));
+    }
+    /* Disarm clears; re-arm drives again. */
+    assert_int_equal(config(r, CFG_DISARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    a = period(r, 0);
+    assert_false(a.status & (PROTO_ST_FAULT | PROTO_ST_ARMED));
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    a = period(r, 0);
+    assert_true(a.duty_lean > 0);
+    assert_false(a.status & PROTO_ST_FAULT);
+}
+
+static void test_arm_without_any_sensor_times_out(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    proto_actuator_t a = period(r, 0);
+    assert_true(a.status & PROTO_ST_NO_SENSOR);
+    assert_int_equal(a.duty_lean, 0);
+    period(r, 0);
+    a = period(r, 0);
+    assert_true(a.status & PROTO_ST_FAULT);
+}
+
+static void test_lean_limit_cuts_motors(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, 0.05f), CFG_OK); /* ≈ 2.86° */
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    assert_true(period(r, 0).duty_lean > 0);
+    send_sensor(r, 3 * 16384 / 90, 0, 0); /* 3° > limit */
+    proto_actuator_t a = period(r, 0);
+    assert_int_equal(a.duty_lean, 0);
+    assert_int_equal(a.duty_drive, 0);
+    assert_true(a.status & PROTO_ST_LEAN_LIMIT);
+    assert_true(a.status & PROTO_ST_FAULT);
+    const proto_msg_t *f = find(r, MSG_FAULT);
+    assert_non_null(f);
+    assert_int_equal(f->u.fault.code, FAULT_LEAN_LIMIT);
+    float theta = rt_incl_rad(3 * 16384 / 90);
+    assert_true(f->u.fault.detail > (int32_t)(theta * 1e6f) - 2 && f->u.fault.detail < (int32_t)(theta * 1e6f) + 2);
+    /* Latched even when the lean comes back inside the limit. */
+    send_sensor(r, 0, 0, 0);
+    a = period(r, 0);
+    assert_int_equal(a.duty_lean, 0);
+    assert_false(a.status & PROTO_ST_LEAN_LIMIT);
+    assert_true(a.status & PROTO_ST_FAULT);
+}
+
+static void test_bad_lean_limit_values_nak(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, 0.0f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, -0.1f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, 2.0f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_LEAN_REF, 0, 0.5f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_POS_REF, 0, 1e9f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, 99, 0, 0.0f), CFG_ERR_UNKNOWN_OP);
+    const proto_msg_t *f = find(r, MSG_FAULT);
+    assert_non_null(f);
+    assert_int_equal(f->u.fault.code, FAULT_BAD_CONFIG);
+}
+
+static void test_controller_selection(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    const proto_hello_t *h = &r->sink.msgs[0].u.hello;
+    uint8_t last = h->controllers[h->n_controllers - 1].id;
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, last, 0.0f), CFG_OK);
+    r->sink.n = 0;
+    assert_int_equal(config(r, CFG_REQUEST_HELLO, 0, 0.0f), CFG_OK);
+    assert_int_equal(find(r, MSG_HELLO)->u.hello.active_controller, last);
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, CTL_COUNT, 0.0f), CFG_ERR_BAD_INDEX);
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, CTL_PID, 0.0f), CFG_OK);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, last, 0.0f), CFG_ERR_ARMED);
+    assert_int_equal(config(r, CFG_SELECT_SOURCE, PROTO_SOURCE_REAL, 0.0f), CFG_ERR_ARMED);
+}
+
+static void test_param_set_and_nak_on_bad_index(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, CTL_PID, 0.0f), CFG_OK);
+    assert_int_equal(config(r, CFG_SET_PARAM, 199, 1.0f), CFG_ERR_BAD_INDEX);
+    assert_int_equal(config(r, CFG_SET_PARAM, CTL_PARAM_TAU_MAX, -1.0f), CFG_ERR_BAD_VALUE);
+    /* A halved output clamp halves the saturated duty. */
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, 16384 / 9, 0, 0); /* 10°: saturates */
+    assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, 0.5f), CFG_OK);
+    proto_actuator_t a = period(r, 0);
+    assert_int_equal(a.duty_lean, RT_PWM_MAX);
+    assert_true(a.status & PROTO_ST_SAT_LEAN);
+    /* PID indices 0..2 are kp, ki, kd (docs/controllers.md): all zero, no torque. */
+    for (uint8_t i = 0; i < 3; i++) assert_int_equal(config(r, CFG_SET_PARAM, i, 0.0f), CFG_OK);
+    send_sensor(r, 16384 / 9, 0, 0);
+    a = period(r, 0);
+    assert_int_equal(a.duty_lean, 0);
+    assert_false(a.status & PROTO_ST_SAT_LEAN);
+}
+
+static void test_source_selection(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    real_ok = 0;
+    assert_int_equal(config(r, CFG_SELECT_SOURCE, PROTO_SOURCE_REAL, 0.0f), CFG_ERR_UNAVAILABLE);
+    real_ok = 1;
+    assert_int_equal(config(r, CFG_SELECT_SOURCE, 2, 0.0f), CFG_ERR_BAD_INDEX);
+    assert_int_equal(config(r, CFG_SELECT_SOURCE, PROTO_SOURCE_REAL, 0.0f), CFG_OK);
+    /* Real source: SENSOR frames are ignored, the HAL sample is used. */
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, -INCL_2DEG, 0, 0);
+    rt_raw_t raw = {INCL_2DEG, 0, 0};
+    r->sink.n = 0;
+    rt_out_t o = rt_step(&r->rt, &raw, 0);
+    assert_true(o.duty_lean > 0);
+    rt_report(&r->rt, 0, 0, o.duty_lean, o.duty_drive);
+    assert_true(r->sink.msgs[0].u.actuator.status & PROTO_ST_REAL);
+    /* A failed hardware read latches SENSOR_HW. */
+    r->sink.n = 0;
+    o = rt_step(&r->rt, &raw, 2);
+    rt_report(&r->rt, 0, 0, o.duty_lean, o.duty_drive);
+    assert_int_equal(o.duty_lean, 0);
+    assert_int_equal(find(r, MSG_FAULT)->u.fault.code, FAULT_SENSOR_HW);
+}
+
+static void test_overrun_flag_and_fault(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    send_sensor(r, 0, 0, 0);
+    proto_actuator_t a = period(r, RT_PERIOD_CYCLES);
+    assert_false(a.status & PROTO_ST_OVERRUN);
+    assert_null(find(r, MSG_FAULT));
+    send_sensor(r, 0, 0, 0);
+    a = period(r, RT_PERIOD_CYCLES + 1);
+    assert_true(a.status & PROTO_ST_OVERRUN);
+    const proto_msg_t *f = find(r, MSG_FAULT);
+    assert_non_null(f);
+    assert_int_equal(f->u.fault.code, FAULT_OVERRUN);
+    assert_int_equal(f->u.fault.detail, RT_PERIOD_CYCLES + 1);
+    /* Not latched: the next step is clean. */
+    send_sensor(r, 0, 0, 0);
+    a = period(r, 100);
+    assert_false(a.status & (PROTO_ST_OVERRUN | PROTO_ST_FAULT));
+}
+
+static void test_bad_frames_flag_rx_error_once(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    const uint8_t junk[] = {0x05, 0x01, 0x02, 0x00};
+    rt_rx(&r->rt, junk, sizeof junk);
+    send_sensor(r, 0, 0, 0);
+    proto_actuator_t a = period(r, 0);
+    assert_true(a.status & PROTO_ST_RX_ERROR);
+    assert_int_equal(a.seq, r->seq); /* the good frame after the junk was used */
+    send_sensor(r, 0, 0, 0);
+    a = period(r, 0);
+    assert_false(a.status & PROTO_ST_RX_ERROR);
+}
+
+static void test_tx_drop_flagged(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    r->sink.refuse = 1;
+    rt_out_t o = rt_step(&r->rt, NULL, 0);
+    rt_report(&r->rt, 0, 0, o.duty_lean, o.duty_drive); /* this ACTUATOR is dropped */
+    r->sink.refuse = 0;
+    proto_actuator_t a = period(r, 0);
+    assert_true(a.status & PROTO_ST_TX_DROP);
+}
+
+static void test_conversions(void **state)
+{
+    (void)state;
+    /* Exact scales of the parts: 16384 counts = 90°, 131 LSB per °/s, 2048 counts per
+     * wheel revolution of radius 0.2032 m. */
+    assert_float_equal(rt_incl_rad(16384), RT_PI / 2.0f, 1e-6);
+    assert_float_equal(rt_incl_rad(-8192), -RT_PI / 4.0f, 1e-6);
+    assert_float_equal(rt_gyro_rad_s(131), RT_PI / 180.0f, 1e-7);
+    assert_float_equal(rt_gyro_rad_s(-32768), -32768.0f / 131.0f * RT_PI / 180.0f, 1e-4);
+    assert_float_equal(rt_enc_m(2048), 2.0f * RT_PI * 0.2032f, 1e-6);
+    assert_float_equal(rt_enc_m(-1024), -RT_PI * 0.2032f, 1e-6);
+}
+
+static void test_x_ref_from_sensor_frame(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    proto_msg_t m = {.type = MSG_SENSOR};
+    m.u.sensor.seq = 1;
+    m.u.sensor.x_ref = 0.75f;
+    m.u.sensor.flags = PROTO_SENSOR_X_REF_VALID;
+    send(r, &m);
+    assert_float_equal(r->rt.x_ref, 0.75f, 0.0);
+    m.u.sensor.x_ref = 2.0f;
+    m.u.sensor.flags = 0; /* not valid: the CONFIG reference stays */
+    send(r, &m);
+    assert_float_equal(r->rt.x_ref, 0.75f, 0.0);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_boot_hello),
+        cmocka_unit_test(test_watchdog_reset_reported),
+        cmocka_unit_test(test_hello_on_request),
+        cmocka_unit_test(test_disarmed_at_boot_duty_zero),
+        cmocka_unit_test(test_arm_drives_with_correct_sign_and_echoes_seq),
+        cmocka_unit_test(test_sequence_echo_uses_latest_sample),
+        cmocka_unit_test(test_sensor_timeout_faults_within_3_periods_and_latches),
+        cmocka_unit_test(test_arm_without_any_sensor_times_out),
+        cmocka_unit_test(test_lean_limit_cuts_motors),
+        cmocka_unit_test(test_bad_lean_limit_values_nak),
+        cmocka_unit_test(test_controller_selection),
+        cmocka_unit_test(test_param_set_and_nak_on_bad_index),
+        cmocka_unit_test(test_source_selection),
+        cmocka_unit_test(test_overrun_flag_and_fault),
+        cmocka_unit_test(test_bad_frames_flag_rx_error_once),
+        cmocka_unit_test(test_tx_drop_flagged),
+        cmocka_unit_test(test_conversions),
+        cmocka_unit_test(test_x_ref_from_sensor_frame),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
