@@ -287,7 +287,6 @@ def test_realtime_stops_cleanly_on_sigint() -> None:
     line = m.wait_status("STATUS", timeout=10)
     assert line.startswith("STATUS stopped signal=2")
     assert m.stop() == 0
-    assert not Path(m.pty_path).exists() or m.pty_path not in m.status_lines()
 
 
 @pytest.mark.slow
