@@ -39,12 +39,13 @@ class SensorProfile(BaseModel):
 
     _NAMED: ClassVar[dict[str, dict[str, float]]] = {
         "ideal": {},
-        # Chosen so that the demo's pole-placement law on the raw readings lands in the
-        # paper's Table 1 band (0.3–0.5° lean RMSE over 20 s from 1.5°); see sensors.md.
+        # Chosen so that the demo's state-feedback law on the raw readings lands in the
+        # paper's Table 1 band (0.3–0.5° lean RMSE over 20 s from 1.5°); the inclinometer
+        # lag dominates, white noise barely matters (see sensors.md for the sweep).
         "rig-like": {
-            "incl_noise_std": math.radians(0.05),
+            "incl_noise_std": math.radians(0.1),
             "incl_bias": math.radians(0.3),
-            "incl_tau": 0.08,
+            "incl_tau": 0.17,
             "gyro_noise_std": math.radians(0.1),
             "gyro_bias": math.radians(0.3),
             "gyro_bias_rw": math.radians(0.02),
