@@ -1,5 +1,3 @@
-import math
-
 import pytest
 
 from plant_emulator import PlantParams
@@ -12,11 +10,3 @@ def still_params() -> PlantParams:
         body={"g": 0.0, "c_theta": 0.0, "I_G": 100.0},
         motor={"bridge": "coast", "b_visc": 0.0, "tau_coulomb": 0.0},
     )
-
-
-def momentum(p: PlantParams, theta_dot: float, phi_dot: float) -> float:
-    """Angular momentum about the contact line: body + flywheel (absolute spin)."""
-    return p.body.J_b * theta_dot + p.body.I_F * (theta_dot + phi_dot)
-
-
-DEG = math.pi / 180.0

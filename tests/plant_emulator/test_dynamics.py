@@ -12,9 +12,7 @@ def jacobian(params: PlantParams, f=core.rig_derivs, eps: float = 1e-6) -> np.nd
     c = Coeffs.from_params(params)
 
     def g(x):
-        return np.array(
-            f(x[0], x[1], x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, False, c, core.FLOAT)[:3]
-        )
+        return np.array(f(x[0], x[1], x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, False, c, core.FLOAT)[:3])
 
     a = np.zeros((3, 3))
     for j in range(3):
