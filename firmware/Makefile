@@ -22,7 +22,7 @@ BUILD_ID ?= $(GIT_REV)-$(SRC_HASH)
 COMMON_WARN := -Wall -Wextra -Werror -Wno-unused-parameter
 AVR_CC      := avr-gcc
 AVR_CFLAGS  := -std=c11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 $(COMMON_WARN) \
-               -ffunction-sections -fdata-sections -I. -DBUILD_ID='"$(BUILD_ID)"'
+               -ffunction-sections -fdata-sections -fstack-usage -I. -DBUILD_ID='"$(BUILD_ID)"'
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections -Wl,-Map=$(BUILD)/avr/bicycle_fw.map -lm
 
 HOST_CC     := cc
@@ -44,12 +44,19 @@ $(BUILD)/avr/%.o: %.c $(wildcard */*.h)
 $(BUILD)/bicycle_fw.elf: $(AVR_OBJ)
 	$(AVR_CC) $(AVR_OBJ) $(AVR_LDFLAGS) -o $@
 	@avr-size --mcu=$(MCU) -C $@ | sed -n '/Program/,/Data/p'
+	@python3 ../hil/firmware.py memory $@ $(BUILD)/avr   # RAM incl. stack estimate, ≤ 75 %
 
 $(BUILD)/bicycle_fw.hex: $(BUILD)/bicycle_fw.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
 
 size: $(BUILD)/bicycle_fw.elf
 	avr-size --mcu=$(MCU) -C $<
+
+# The build id is compiled into runtime.o (HELLO): rebuild it whenever the id
+# changes, not only when runtime.c does.
+BUILD_ID_STAMP := $(BUILD)/build_id.txt
+$(shell mkdir -p $(BUILD); [ "$$(cat $(BUILD_ID_STAMP) 2>/dev/null)" = "$(BUILD_ID)" ] || echo "$(BUILD_ID)" > $(BUILD_ID_STAMP))
+$(BUILD)/avr/runtime/runtime.o $(BUILD)/host/runtime/runtime.o: $(BUILD_ID_STAMP)
 
 # ---- Host build of control core + codec + runtime logic -------------------------------------
 HOST_OBJ := $(patsubst %.c,$(BUILD)/host/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC))
@@ -70,8 +77,15 @@ $(BUILD)/tests/%: ../tests/firmware/%.c $(HOST_OBJ) $(wildcard ../tests/firmware
 	@mkdir -p $(dir $@)
 	$(HOST_CC) $(HOST_CFLAGS) -I../tests/firmware $< $(HOST_OBJ) -lcmocka -lm -o $@
 
-test: $(CTEST_BIN)
-	@set -e; for t in $(CTEST_BIN); do echo "== $$t"; (cd .. && firmware/$$t); done
+# Fuzz tests once more under AddressSanitizer + UBSan (sources compiled directly).
+ASAN_BIN := $(patsubst ../tests/firmware/%.c,$(BUILD)/asan/%,$(wildcard ../tests/firmware/test_fuzz*.c))
+
+$(BUILD)/asan/%: ../tests/firmware/%.c $(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(wildcard */*.h)
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -fsanitize=address,undefined -fno-sanitize-recover=all -I../tests/firmware $< $(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) -lcmocka -lm -o $@
+
+test: $(CTEST_BIN) $(ASAN_BIN)
+	@set -e; for t in $(CTEST_BIN) $(ASAN_BIN); do echo "== $$t"; (cd .. && firmware/$$t); done
 
 # ---- simavr harness ("virtual Mega") ----------------------------------------
 SIM_CFLAGS := -std=gnu11 -O2 -g -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null) -I/usr/include/simavr

@@ -11,15 +11,19 @@
 #include "runtime/runtime.h"
 
 /* MCUSR is read and cleared before anything else, and the watchdog disabled: after
- * a watchdog reset it stays enabled with the shortest timeout (avr-libc FAQ). */
+ * a watchdog reset it stays enabled with the shortest timeout (avr-libc FAQ). In
+ * .init3, i.e. before .data/.bss initialisation; plain asm rather than a naked C
+ * function because -fstack-usage rejects naked functions. r1 is already zero. */
 uint8_t mcusr_at_boot __attribute__((section(".noinit")));
-void early_boot(void) __attribute__((naked, used, section(".init3")));
-void early_boot(void)
-{
-    mcusr_at_boot = MCUSR;
-    MCUSR = 0;
-    wdt_disable();
-}
+__asm__(".pushsection .init3,\"ax\",@progbits\n"
+        "  in   r24, 0x34\n"         /* MCUSR */
+        "  sts  mcusr_at_boot, r24\n"
+        "  out  0x34, r1\n"          /* WDRF must be clear before WDE can be */
+        "  wdr\n"
+        "  ldi  r24, 0x18\n"         /* WDCE | WDE: timed sequence, next write within 4 cycles */
+        "  sts  0x60, r24\n"         /* WDTCSR */
+        "  sts  0x60, r1\n"
+        ".popsection\n");
 
 static rt_t rt;
 

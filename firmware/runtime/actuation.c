@@ -1,28 +1,36 @@
-/* INTERIM until control/ supplies the τ→duty mapping and the drive position loop:
- * a linear, saturated map of τ_F over the law's own clamp (|τ_F| = tau_max gives
- * full duty) and no drive loop (drive duty 0). Replace the bodies, not the calls. */
 #include "runtime/actuation.h"
+
+#include <math.h>
 
 #include "runtime/runtime.h"
 
-void actuation_reset(void) {}
-
-act_result_t actuation_step(const ctl_t *c, float tau, float x, float x_ref)
+void actuation_init(act_t *a)
 {
-    act_result_t r = {0, 0, 0, 0};
-    float d = c->tau_max > 0.0f ? tau / c->tau_max : 0.0f;
-    float v = d * (float)RT_PWM_MAX;
-    v = v >= 0.0f ? v + 0.5f : v - 0.5f; /* round half away from zero */
-    if (v >= (float)RT_PWM_MAX) {
-        r.duty_lean = RT_PWM_MAX;
-        r.sat_lean = 1;
-    } else if (v <= -(float)RT_PWM_MAX) {
-        r.duty_lean = -RT_PWM_MAX;
-        r.sat_lean = 1;
-    } else if (v == v) { /* NaN torque gives 0 */
-        r.duty_lean = (int16_t)v;
-    }
-    (void)x;
-    (void)x_ref;
+    ctl_duty_map_default(&a->map);
+    ctl_drive_init(&a->drive);
+}
+
+void actuation_reset(act_t *a) { ctl_drive_reset(&a->drive); }
+
+int16_t actuation_quantise(float duty)
+{
+    if (!(duty == duty)) return 0; /* NaN */
+    float v = duty * (float)RT_PWM_MAX;
+    if (v >= (float)RT_PWM_MAX) return RT_PWM_MAX;
+    if (v <= -(float)RT_PWM_MAX) return -RT_PWM_MAX;
+    return (int16_t)(v >= 0.0f ? v + 0.5f : v - 0.5f);
+}
+
+act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float x, float x_ref)
+{
+    act_result_t r;
+    /* The law's own clamp is the torque limit the map saturates at. */
+    a->map.tau_max = c->tau_max;
+    float dl = ctl_torque_to_duty(&a->map, tau, 0.0f);
+    float dd = ctl_drive_step(&a->drive, x_ref, x, CTL_DT_S);
+    r.duty_lean = actuation_quantise(dl);
+    r.duty_drive = actuation_quantise(dd);
+    r.sat_lean = (uint8_t)(fabsf(tau) >= c->tau_max || fabsf(dl) >= 1.0f);
+    r.sat_drive = (uint8_t)(fabsf(dd) >= a->drive.duty_max);
     return r;
 }

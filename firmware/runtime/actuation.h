@@ -1,6 +1,6 @@
 /* From the balance law's torque and the drive position to the two signed compare
- * values. The mapping and the drive position loop belong to control/; this is
- * the one place the runtime calls them (see docs/firmware.md, "Actuation"). */
+ * values, through the control room's τ→duty map and drive position loop
+ * (control/controller.h); this adds only the quantisation to the 8-bit registers. */
 #ifndef RUNTIME_ACTUATION_H
 #define RUNTIME_ACTUATION_H
 
@@ -9,12 +9,22 @@
 #include "control/controller.h"
 
 typedef struct {
+    ctl_duty_map_t map;
+    ctl_drive_t drive;
+} act_t;
+
+typedef struct {
     int16_t duty_lean, duty_drive; /* −255..255 */
     uint8_t sat_lean, sat_drive;
 } act_result_t;
 
+void actuation_init(act_t *a);
 /* Forget the drive loop's state (on ARM). */
-void actuation_reset(void);
-act_result_t actuation_step(const ctl_t *c, float tau, float x, float x_ref);
+void actuation_reset(act_t *a);
+/* `tau` from ctl_step; x and x_ref in m. The flywheel speed is not measured by the
+ * firmware, so the map runs in its stall form (wheel speed 0). */
+act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float x, float x_ref);
+/* Duty in [−1, 1] → signed compare value, rounded half away from zero. */
+int16_t actuation_quantise(float duty);
 
 #endif

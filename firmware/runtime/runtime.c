@@ -5,7 +5,6 @@
 #include <math.h>
 #include <string.h>
 
-#include "runtime/actuation.h"
 #include "runtime/convert.h"
 
 #ifndef BUILD_ID
@@ -67,6 +66,7 @@ void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
         if (rt->ctl.id == id) rt->available |= (uint8_t)(1u << id);
     }
     ctl_init(&rt->ctl, CTL_PID);
+    actuation_init(&rt->act);
     emit_hello(rt);
     if (reset_cause & PROTO_RESET_WATCHDOG) emit_fault(rt, FAULT_WATCHDOG_RESET, reset_cause);
 }
@@ -102,7 +102,7 @@ static uint8_t config(rt_t *rt, const proto_config_t *c)
         /* (Re-)arming clears a latched fault and starts the laws from their initial
          * state; the sensor timeout counts from here. */
         ctl_reset(&rt->ctl);
-        actuation_reset();
+        actuation_reset(&rt->act);
         rt->fault = 0;
         rt->new_fault = 0;
         rt->stale = 0;
@@ -218,7 +218,7 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
     rt_out_t out = {0, 0};
     if (rt->armed && !rt->fault) {
         float tau = ctl_step(&rt->ctl, &m);
-        act_result_t a = actuation_step(&rt->ctl, tau, x, rt->x_ref);
+        act_result_t a = actuation_step(&rt->act, &rt->ctl, tau, x, rt->x_ref);
         out.duty_lean = a.duty_lean;
         out.duty_drive = a.duty_drive;
         if (a.sat_lean) st |= PROTO_ST_SAT_LEAN;

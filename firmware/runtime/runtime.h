@@ -17,6 +17,7 @@
 
 #include "control/controller.h"
 #include "protocol/protocol.h"
+#include "runtime/actuation.h"
 
 #define RT_PERIOD_CYCLES 24000u        /* 1.5 ms at 16 MHz */
 #define RT_SENSOR_TIMEOUT_PERIODS 3u   /* fault on the 3rd period in a row without a sample */
@@ -52,6 +53,7 @@ typedef struct {
     proto_msg_t msg; /* decode scratch */
     uint8_t tx[PROTO_MAX_FRAME];
     ctl_t ctl;
+    act_t act;         /* τ→duty map and drive position loop */
     uint8_t available; /* bitmask of the controller ids ctl_init accepts */
     uint8_t reset_cause;
     uint8_t source;    /* proto_source_t */

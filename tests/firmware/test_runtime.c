@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <cmocka.h>
 
+#include <math.h>
 #include <string.h>
 
 #include "protocol/protocol.h"
@@ -331,7 +332,13 @@ static void test_param_set_and_nak_on_bad_index(void **state)
     send_sensor(r, 16384 / 9, 0, 0); /* 10°: saturates */
     assert_int_equal(config(r, CFG_SET_LEAN_LIMIT, 0, 0.5f), CFG_OK);
     proto_actuator_t a = period(r, 0);
-    assert_int_equal(a.duty_lean, RT_PWM_MAX);
+    /* Saturated at the law's clamp, mapped by control/'s τ→duty map. */
+    ctl_duty_map_t map;
+    ctl_duty_map_default(&map);
+    map.tau_max = CTL_TAU_MAX_DEFAULT;
+    int16_t full = actuation_quantise(ctl_torque_to_duty(&map, CTL_TAU_MAX_DEFAULT, 0.0f));
+    assert_true(full > 0);
+    assert_int_equal(a.duty_lean, full);
     assert_true(a.status & PROTO_ST_SAT_LEAN);
     /* PID indices 0..2 are kp, ki, kd (docs/controllers.md): all zero, no torque. */
     for (uint8_t i = 0; i < 3; i++) assert_int_equal(config(r, CFG_SET_PARAM, i, 0.0f), CFG_OK);
@@ -428,6 +435,32 @@ static void test_conversions(void **state)
     assert_float_equal(rt_enc_m(-1024), -RT_PI * 0.2032f, 1e-6);
 }
 
+static void test_drive_loop_runs_towards_x_ref(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_SET_POS_REF, 0, 1.0f), CFG_OK);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    send_sensor(r, 0, 0, 0);
+    proto_actuator_t a = period(r, 0);
+    assert_true(a.duty_drive > 0); /* target ahead: drive forward */
+    send_sensor(r, 0, 0, 4096); /* 2 revolutions = 2.55 m: past the target */
+    a = period(r, 0);
+    assert_true(a.duty_drive < 0);
+}
+
+static void test_quantise(void **state)
+{
+    (void)state;
+    assert_int_equal(actuation_quantise(0.0f), 0);
+    assert_int_equal(actuation_quantise(1.0f), 255);
+    assert_int_equal(actuation_quantise(-2.0f), -255);
+    assert_int_equal(actuation_quantise(0.5f), 128); /* 127.5 rounds away from zero */
+    assert_int_equal(actuation_quantise(-0.5f), -128);
+    assert_int_equal(actuation_quantise(0.001f), 0);
+    assert_int_equal(actuation_quantise(NAN), 0);
+}
+
 static void test_x_ref_from_sensor_frame(void **state)
 {
     (void)state;
@@ -465,6 +498,8 @@ int main(void)
         cmocka_unit_test(test_tx_drop_flagged),
         cmocka_unit_test(test_conversions),
         cmocka_unit_test(test_x_ref_from_sensor_frame),
+        cmocka_unit_test(test_drive_loop_runs_towards_x_ref),
+        cmocka_unit_test(test_quantise),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
