@@ -126,7 +126,7 @@ class BatchPlant:
         self._noise = {s: NoiseBlocks(self.seeds, s, [u[s] for u in used]) for s in used[0]}
         self._yi = self._th.copy()
         self._yg = self._thd.copy()
-        self._bg = self._sc.g_bias.copy()
+        self._bg = np.array(np.broadcast_to(self._sc.g_bias, (n,)), dtype=np.float64)
         self._road = np.zeros(n)
         self._last: np.ndarray | None = None
         self._fx: BatchTickEffects | None = None

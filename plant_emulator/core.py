@@ -26,6 +26,13 @@ def _fclip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else (hi if v > hi else v)
 
 
+def _awhere(cond: Any, a: Any, b: Any) -> Any:
+    # A batch-wide constant condition (bool coefficient) needs no elementwise select.
+    if cond is True or cond is False:
+        return a if cond else b
+    return np.where(cond, a, b)
+
+
 def _aclip(v: Any, lo: Any, hi: Any) -> Any:
     return np.minimum(np.maximum(v, lo), hi)
 
@@ -68,7 +75,7 @@ ARRAY = _Ops(
     floor=np.floor,
     rint=np.rint,
     abs=np.abs,
-    where=np.where,
+    where=_awhere,
     clip=_aclip,
     minimum=np.minimum,
     maximum=np.maximum,
@@ -173,11 +180,16 @@ class Coeffs:
 
     @classmethod
     def stack(cls, items: Sequence[Coeffs]) -> Coeffs:
+        """(N,) arrays; a coefficient equal across the batch stays a Python scalar
+        (array-scalar arithmetic is cheaper, and a constant bool needs no select)."""
         out = cls()
         for name in cls.__slots__:
             vals = [getattr(c, name) for c in items]
-            dtype = bool if isinstance(vals[0], bool) else np.float64
-            setattr(out, name, np.asarray(vals, dtype=dtype))
+            if all(v == vals[0] for v in vals):
+                setattr(out, name, vals[0])
+            else:
+                dtype = bool if isinstance(vals[0], bool) else np.float64
+                setattr(out, name, np.asarray(vals, dtype=dtype))
         return out
 
 

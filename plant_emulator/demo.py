@@ -130,7 +130,9 @@ def main() -> int:
         print(f"  FELL at t = {s.fell_at:.3f} s")
     print(f"  max lean      {s.max_lean_deg:7.3f} °")
     print(f"  final lean    {s.final_lean_deg:7.3f} °")
-    print(f"  lean RMSE     {s.rmse_deg:7.3f} ° (true)   {s.rmse_measured_deg:.3f} ° (inclinometer)")
+    print(
+        f"  lean RMSE     {s.rmse_deg:7.3f} ° (true)   {s.rmse_measured_deg:.3f} ° (inclinometer)"
+    )
     print(f"  flywheel peak {s.phi_dot_peak:7.2f} rad/s")
     print(f"  saturated     {s.sat_time:7.3f} s")
     return 0 if s.fell_at is None else 1

@@ -114,7 +114,9 @@ class SensorCoeffs:
     def stack(cls, items: list[SensorCoeffs]) -> SensorCoeffs:
         out = cls()
         for name in cls.__slots__:
-            setattr(out, name, np.asarray([getattr(c, name) for c in items], dtype=np.float64))
+            vals = [getattr(c, name) for c in items]
+            same = all(v == vals[0] for v in vals)
+            setattr(out, name, vals[0] if same else np.asarray(vals, dtype=np.float64))
         return out
 
 
