@@ -28,15 +28,46 @@ static inline int16_t fx_sat16(int32_t x)
 
 static inline int32_t fx_mul(int16_t a, int16_t b) { return (int32_t)a * b; }
 
+/* sat16(p >> n) for 8 <= n <= 16 without a 32-bit shift loop (avr-gcc shifts an
+ * int32 one bit per iteration, ~7 cycles a bit): high word shifted left, low word
+ * shifted right, saturation decided on the high word alone. */
+static inline int16_t fx_shr_sat(int32_t p, uint8_t n)
+{
+    int16_t hi = (int16_t)(p >> 16);
+    uint16_t lo = (uint16_t)p;
+    uint8_t k = (uint8_t)(16u - n);
+    if (k == 0) return hi;
+    if (hi > (int16_t)(32767 >> k)) return 32767;
+    if (hi < (int16_t)(-(32768 >> k))) return -32768;
+    return (int16_t)(((uint16_t)hi << k) | (lo >> n));
+}
+
+/* sat16((a·b) >> n), 8 <= n <= 16 */
+static inline int16_t fx_mulsh(int16_t a, int16_t b, uint8_t n) { return fx_shr_sat(fx_mul(a, b), n); }
+
+/* (a·b) >> 16 */
+static inline int16_t fx_mulhi(int16_t a, int16_t b) { return (int16_t)(fx_mul(a, b) >> 16); }
+
 /* float -> int16 of x·scale, saturated; NaN maps to 0 so a bad sample cannot
  * reach the integer state (conversion of NaN to int is undefined in C). */
 static inline int16_t fx_from_float(float x, float scale)
 {
-    float v = x * scale;
-    if (v >= 32767.0f) return 32767;
-    if (v > -32768.0f) return (int16_t)(v >= 0.0f ? v + 0.5f : v - 0.5f);
-    if (v <= -32768.0f) return -32768;
-    return 0;
+    /* Range and NaN from the exponent bits: one float compare costs ~70 cycles on
+     * the AVR, a byte test a few. Rounds to nearest, half away from zero. */
+    union {
+        float f;
+        uint32_t u;
+    } c = {x * scale};
+    uint8_t e = (uint8_t)(c.u >> 23);
+    uint8_t neg = (uint8_t)(c.u >> 31);
+    if (e >= 142u) { /* |v| >= 32768, inf or NaN */
+        if (e == 255u && (c.u & 0x7FFFFFul)) return 0;
+        return neg ? -32768 : 32767;
+    }
+    c.u += 1ul << 23; /* 2v: exponent + 1, exact */
+    int32_t t = (int32_t)c.f; /* trunc(2v) */
+    t = neg ? -((1 - t) >> 1) : (t + 1) >> 1; /* nearest, half away from zero */
+    return fx_sat16(t);
 }
 
 /* exp(-s) for s >= 0 given in Q8.24 (uint32); result in Q1.15, 0..32767.

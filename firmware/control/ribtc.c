@@ -175,18 +175,18 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
         for (uint8_t i = 0; i < NI; ++i) {
             /* x_r = x + r·y(N-1) (eq. 12); r·2^18 × y·2^8 → Q2.13 */
             int16_t rk = (int16_t)(p->r[i][k] >> 16);
-            int16_t xi = fx_sat16((int32_t)x[i] + (fx_mul(rk, yp) >> 13));
+            int16_t xi = fx_sat16((int32_t)x[i] + fx_mulsh(rk, yp, 13));
             xr[i][k] = xi;
             int16_t dx = fx_sat16((int32_t)xi - (int16_t)(p->m[i][k] >> 16));
-            int16_t di = fx_sat16(fx_mul(dx, p->w[i][k]) >> 10);
+            int16_t di = fx_mulsh(dx, p->w[i][k], 10);
             d[i][k] = di;
             s += (uint32_t)fx_mul(di, di); /* ≤ 2·32767² < 2^31 */
         }
         int16_t bk = fx_exp_neg_q24(s); /* b_k = Π_i φ_ik = exp(-Σ_i …) (eq. 13) */
         b[k] = bk;
         /* Γ = [b, b·x_r1, b·x_r2] (eq. 15); also the q-gradient */
-        gb[0][k] = (int16_t)(fx_mul(bk, xr[0][k]) >> 15);
-        gb[1][k] = (int16_t)(fx_mul(bk, xr[1][k]) >> 15);
+        gb[0][k] = fx_mulsh(bk, xr[0][k], 15);
+        gb[1][k] = fx_mulsh(bk, xr[1][k], 15);
         int16_t q0 = (int16_t)(p->q[k][0] >> 16), q1 = (int16_t)(p->q[k][1] >> 16),
                 q2 = (int16_t)(p->q[k][2] >> 16);
         /* b·ψ = q0·b + q1·b·x_r1 + q2·b·x_r2 in Q.23; |q| ≤ 28, |x| < 4 → < 2^31 */
@@ -199,7 +199,7 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     float ur = p->kr * e2;
     p->y = yf;
     p->u_r = ur;
-    p->y_prev = fx_sat16(y >> 12);
+    p->y_prev = fx_shr_sat(y, 12);
 
     uint8_t mask = p->adapt;
     if (p->amortise) {
@@ -217,42 +217,47 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     int16_t gm[NI][NF], gv[NI][NF], gh[NI][NF];
     uint32_t nq = 0, nm = 0, nv = 0, nh = 0;
     for (uint8_t k = 0; k < NF; ++k) {
-        int16_t a = fx_sat16(t[k] >> 13); /* b·ψ, Q5.10 */
-        nq += ((uint32_t)fx_mul(b[k], b[k]) >> 14) + ((uint32_t)fx_mul(gb[0][k], gb[0][k]) >> 10) +
-              ((uint32_t)fx_mul(gb[1][k], gb[1][k]) >> 10); /* Q.16 */
+        int16_t a = fx_shr_sat(t[k], 13); /* b·ψ, Q5.10 */
+        /* Norms from the high words of the squares: components below the kept
+         * resolution are negligible against ε. nq in Q.10, nm/nv/nh in units of 4. */
+        nq += (uint16_t)((uint16_t)fx_mulhi(b[k], b[k]) >> 4) + (uint16_t)fx_mulhi(gb[0][k], gb[0][k]) +
+              (uint16_t)fx_mulhi(gb[1][k], gb[1][k]);
         for (uint8_t i = 0; i < NI; ++i) {
             int16_t w = p->w[i][k];
-            int16_t pp = fx_sat16(fx_mul(a, d[i][k]) >> 11);  /* 2bψd, Q5.10 */
-            int16_t g1 = fx_sat16(fx_mul(pp, w) >> 12);       /* Q8.7 */
-            int16_t pd = fx_sat16(fx_mul(pp, d[i][k]) >> 12); /* 2bψd², Q5.10 */
-            int16_t g2 = fx_sat16(fx_mul(pd, w) >> 12);
+            int16_t pp = fx_mulsh(a, d[i][k], 11); /* 2bψd, Q5.10 */
+            int16_t g1 = fx_mulsh(pp, w, 12);      /* Q8.7 */
+            int16_t pd = fx_mulsh(pp, d[i][k], 12); /* 2bψd², Q5.10 */
+            int16_t g2 = fx_mulsh(pd, w, 12);
             int16_t qi = (int16_t)(p->q[k][i + 1] >> 16);
-            int16_t g3 = fx_sat16((fx_mul(b[k], qi) >> 18) - g1);
+            int16_t g3 = fx_sat16((int32_t)(fx_mulhi(b[k], qi) >> 2) - g1);
             gm[i][k] = g1; gv[i][k] = g2; gh[i][k] = g3;
-            nm += (uint32_t)fx_mul(g1, g1) >> 3; /* Q.11 */
-            nv += (uint32_t)fx_mul(g2, g2) >> 3;
-            nh += (uint32_t)fx_mul(g3, g3) >> 3;
+            nm += (uint16_t)fx_mulhi(g1, g1);
+            nv += (uint16_t)fx_mulhi(g2, g2);
+            nh += (uint16_t)fx_mulhi(g3, g3);
         }
     }
 
     /* Variable learning rates η_s = μ_s/(ε + ‖Q_s‖²) (regularised eq. 48) and
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30). */
     if (mask & 1u) {
-        int16_t g = rate(CTL_DT_S * p->mu[0] * e2, p->eps, nq, 1.0f / 65536.0f, 524288.0f);
+        /* g·2^19 for the b terms, g·2^21 for the b·x_r terms: both products then
+         * land on Q5.26 with a byte shift. */
+        int16_t g = rate(CTL_DT_S * p->mu[0] * e2, p->eps, nq, 1.0f / 1024.0f, 524288.0f);
+        int16_t g4 = fx_sat16((int32_t)g * 4);
         for (uint8_t k = 0; k < NF; ++k) {
             p->q[k][0] = clamp32(add_sat(p->q[k][0], fx_mul(g, b[k]) >> 8), -Q_MAX, Q_MAX);
-            p->q[k][1] = clamp32(add_sat(p->q[k][1], fx_mul(g, gb[0][k]) >> 6), -Q_MAX, Q_MAX);
-            p->q[k][2] = clamp32(add_sat(p->q[k][2], fx_mul(g, gb[1][k]) >> 6), -Q_MAX, Q_MAX);
+            p->q[k][1] = clamp32(add_sat(p->q[k][1], fx_mul(g4, gb[0][k]) >> 8), -Q_MAX, Q_MAX);
+            p->q[k][2] = clamp32(add_sat(p->q[k][2], fx_mul(g4, gb[1][k]) >> 8), -Q_MAX, Q_MAX);
         }
     }
     if (mask & 2u) {
-        int16_t g = rate(mul * p->mu[1] * e2, p->eps, nm, 1.0f / 2048.0f, 4194304.0f);
+        int16_t g = rate(mul * p->mu[1] * e2, p->eps, nm, 4.0f, 4194304.0f);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k)
                 p->m[i][k] = clamp32(add_sat(p->m[i][k], fx_mul(g, gm[i][k])), -M_MAX, M_MAX);
     }
     if (mask & 4u) {
-        int16_t g = rate(mul * p->mu[2] * e2, p->eps, nv, 1.0f / 2048.0f, 4194304.0f);
+        int16_t g = rate(mul * p->mu[2] * e2, p->eps, nv, 4.0f, 4194304.0f);
         const int32_t vmin = (int32_t)(p->v_floor * A_ST);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k) {
@@ -268,14 +273,14 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
                     p->w[i][k] = recip_w(vn); /* |1 − v·w| > 1/4: exact reciprocal */
                 } else {
                     int16_t t14 = (int16_t)(tt >> 8);
-                    p->w[i][k] = fx_sat16((fx_mul((int16_t)wv, t14) + 8192) >> 14);
+                    p->w[i][k] = fx_shr_sat(fx_mul((int16_t)wv, t14) + 8192, 14);
                 }
             }
     }
     if (mask & 8u) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
         float ypf = (float)yp * (1.0f / 256.0f);
-        int16_t g = rate(mul * p->mu[3] * e2 * ypf, p->eps, nh, ypf * ypf / 2048.0f, 134217728.0f);
+        int16_t g = rate(mul * p->mu[3] * e2 * ypf, p->eps, nh, ypf * ypf * 4.0f, 134217728.0f);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k)
                 p->r[i][k] = clamp32(add_sat(p->r[i][k], fx_mul(g, gh[i][k])), -R_MAX, R_MAX);

@@ -1,0 +1,18 @@
+# Cycle bench: the control laws alone on the ATmega2560, run under simavr by
+# bench/firmware_cycles.py. Separate from the product image (build/bench/).
+BUILD   := ../build/bench
+MCU     := atmega2560
+CFLAGS  := -std=gnu11 -mmcu=$(MCU) -DF_CPU=16000000UL -O2 -Wall -Wextra -Werror \
+           -Wno-unused-parameter -ffunction-sections -fdata-sections -I.. -idirafter /usr/include/simavr
+SRC     := cycles.c $(wildcard ../control/*.c)
+
+.PHONY: all clean
+all: $(BUILD)/cycles.elf
+
+$(BUILD)/cycles.elf: $(SRC) $(wildcard ../control/*.h)
+	@mkdir -p $(BUILD)
+	avr-gcc $(CFLAGS) $(SRC) -Wl,--gc-sections -Wl,--undefined=_mmcu -Wl,--section-start=.mmcu=0x910000 -lm -o $@
+	@avr-size --mcu=$(MCU) -C $@ | sed -n '/Program/,/Data/p'
+
+clean:
+	rm -rf $(BUILD)

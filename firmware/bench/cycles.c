@@ -1,0 +1,115 @@
+/* Cycle bench for the control laws, run under simavr (bench/firmware_cycles.py).
+ *
+ * Each law's ctl_step runs over the same input sequence: a decaying lean oscillation
+ * with seeded noise, then a block of large errors that drive every saturation. Timer1
+ * runs at prescaler 8 (one count = 8 CPU cycles, so a step may take up to 524 k
+ * cycles before the 16-bit counter wraps; resolution 8 cycles). Results leave through simavr's
+ * console register, one line per step: "<name> <cycles>", then "end".
+ */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <stdint.h>
+
+#include "control/controller.h"
+#include <avr/avr_mcu_section.h> /* simavr, via -idirafter */
+
+AVR_MCU(F_CPU, "atmega2560");
+AVR_MCU_SIMAVR_CONSOLE(&GPIOR0);
+
+#define STEPS 600u
+
+static void put_c(char ch) { GPIOR0 = (uint8_t)ch; }
+static void put_s(const char *s) { while (*s) put_c(*s++); }
+static void put_u(uint16_t v)
+{
+    char b[6];
+    uint8_t n = 0;
+    do { b[n++] = (char)('0' + v % 10u); v /= 10u; } while (v);
+    while (n) put_c(b[--n]);
+}
+
+static uint32_t lcg = 12345u; /* fixed seed: the bench is deterministic */
+static float noise(float amp)
+{
+    lcg = lcg * 1664525u + 1013904223u;
+    return amp * ((float)(int16_t)(lcg >> 16) * (1.0f / 32768.0f));
+}
+
+static void input(uint16_t n, ctl_meas_t *m)
+{
+    /* n < 450: θ = A·e^{−t/τ}·sin(ωt) (A 0.1 rad ≈ 5.7°, ω 12 rad/s, τ 0.3 s) + noise;
+     * then alternating extremes: ±0.6 rad, ±6 rad/s (beyond every input format). */
+    if (n < 450u) {
+        float t = (float)n * CTL_DT_S * 2.0f; /* 0..1.35 s */
+        float a = 0.1f * (1.0f - t / 1.5f);   /* linear stand-in for the decay */
+        float w = 12.0f;
+        float s = t * w;
+        /* sin/cos by a short series on a wrapped argument: no libm call in the loop */
+        while (s > 3.14159265f) s -= 6.2831853f;
+        float s2 = s * s;
+        float sn = s * (1.0f - s2 / 6.0f * (1.0f - s2 / 20.0f * (1.0f - s2 / 42.0f)));
+        float cs = 1.0f - s2 / 2.0f * (1.0f - s2 / 12.0f * (1.0f - s2 / 30.0f));
+        m->theta = a * sn + noise(0.002f);
+        m->theta_dot = a * w * cs + noise(0.05f);
+        m->theta_ref = 0.0f;
+    } else {
+        int8_t sg = (n & 1u) ? 1 : -1;
+        m->theta = (float)sg * (n & 2u ? 0.6f : 0.05f);
+        m->theta_dot = (float)sg * (n & 4u ? 6.0f : -0.5f);
+        m->theta_ref = (n & 8u) ? 0.02f : 0.0f;
+    }
+}
+
+static ctl_t ctl;
+static volatile float sink; /* keeps the result alive */
+
+static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value,
+                int8_t set_index2, float set_value2)
+{
+    ctl_init(&ctl, id);
+    if (set_index >= 0) ctl_set_param(&ctl, (uint8_t)set_index, set_value);
+    if (set_index2 >= 0) ctl_set_param(&ctl, (uint8_t)set_index2, set_value2);
+    lcg = 12345u;
+    for (uint16_t n = 0; n < STEPS; ++n) {
+        ctl_meas_t m;
+        input(n, &m);
+        uint16_t t0 = TCNT1;
+        float tau = ctl_step(&ctl, &m);
+        uint16_t t1 = TCNT1;
+        sink = tau;
+        put_s(name);
+        put_c(' ');
+        put_u((uint16_t)(t1 - t0)); /* counts of 8 cycles */
+        put_c('\r');
+    }
+}
+
+int main(void)
+{
+    TCCR1A = 0;
+    TCCR1B = _BV(CS11); /* prescaler 8: 8 cycles per count, steps up to 524 k cycles */
+    {
+        uint16_t t0 = TCNT1;
+        uint16_t t1 = TCNT1;
+        put_s("overhead ");
+        put_u((uint16_t)(t1 - t0)); /* counts of 8 cycles */
+        put_c('\r');
+    }
+    put_s("sizeof_ctl ");
+    put_u(ctl_sizeof());
+    put_c('\r');
+    run("pid", CTL_PID, -1, 0, -1, 0);
+    run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
+    run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);
+    run("elman", CTL_ELMAN, -1, 0, -1, 0);
+    run("ribtc", CTL_RIBTC, -1, 0, -1, 0);
+    run("ribtc_exp", CTL_RIBTC, 8, 1.0f, -1, 0);
+    run("ribtc_amortised", CTL_RIBTC, 10, 1.0f, -1, 0);
+    run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
+    put_s("end\r");
+    cli();
+    sleep_cpu(); /* simavr ends the run on sleep with interrupts off */
+    for (;;) {
+    }
+}
