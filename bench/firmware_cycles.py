@@ -1,0 +1,84 @@
+"""Cycles per control step of every firmware control law on the ATmega2560.
+
+Builds firmware/bench (an AVR program that runs each law's ctl_step over a fixed,
+seeded input sequence and reads Timer1 around every call), runs it under simavr
+(cycle-exact for the chip) and prints one JSON line per controller:
+{"controller", "min", "median", "max", "max_fraction_of_budget", "steps"}.
+Timer1 runs at prescaler 8, so figures are multiples of 8 cycles (resolution 8).
+
+Usage: .venv/bin/python bench/firmware_cycles.py [--no-build]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ELF = ROOT / "firmware" / "build" / "bench" / "cycles.elf"
+BUDGET_CYCLES = 24_000  # 1.5 ms at 16 MHz
+COUNT_CYCLES = 8  # Timer1 prescaler of the bench program
+
+
+def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
+    """Split simavr console lines ("O:<name> <count>") into per-law cycle lists."""
+    steps: dict[str, list[int]] = {}
+    meta: dict[str, int] = {}
+    for line in lines:
+        if not line.startswith("O:"):
+            continue
+        parts = line[2:].split()
+        if len(parts) != 2:
+            continue
+        name, value = parts[0], int(parts[1])
+        if name == "sizeof_ctl":
+            meta[name] = value
+        elif name == "overhead":
+            meta[name] = value * COUNT_CYCLES
+        else:
+            steps.setdefault(name, []).append(value * COUNT_CYCLES)
+    return steps, meta
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-build", action="store_true", help="use the existing ELF")
+    args = ap.parse_args()
+    if not args.no_build:
+        subprocess.run(["make", "-s", "-C", str(ROOT / "firmware" / "bench")], check=True)
+    out = subprocess.run(
+        ["simavr", str(ELF)], capture_output=True, text=True, timeout=300, check=False
+    )
+    lines = (out.stdout + out.stderr).splitlines()
+    if not any(line.startswith("O:end") for line in lines):
+        print(json.dumps({"error": "bench did not finish", "rc": out.returncode}))
+        return 1
+    steps, meta = parse(lines)
+    for name, cyc in steps.items():
+        row = {
+            "controller": name,
+            "min": min(cyc),
+            "median": statistics.median(cyc),
+            "max": max(cyc),
+            "max_fraction_of_budget": round(max(cyc) / BUDGET_CYCLES, 3),
+            "steps": len(cyc),
+            "resolution_cycles": COUNT_CYCLES,
+        }
+        print(json.dumps(row))
+    print(
+        json.dumps(
+            {
+                "sizeof_ctl_t_bytes": meta.get("sizeof_ctl"),
+                "timer_read_overhead": meta.get("overhead"),
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
