@@ -47,10 +47,11 @@ def batch(n: int, ticks: int) -> dict[str, object]:
     b = BatchPlant(n, sensors="rig-like", seeds=range(n))
     b.reset(theta0=np.radians(1.5))
     b.sensor_readings()  # first noise block drawn outside the timing
+    s = b.state
     t0 = time.perf_counter()
     for _ in range(ticks):
         b.sensor_readings()
-        b.step(np.clip(6.6 * b._th + 1.2 * b._thd, -1, 1))  # noqa: SLF001 -- bench only
+        s = b.step(np.clip(6.6 * s.theta + 1.2 * s.theta_dot, -1, 1))
     dt = time.perf_counter() - t0
     return {
         "bench": "plant_batch",

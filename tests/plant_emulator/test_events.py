@@ -111,14 +111,13 @@ def test_input_disturbance_adds_to_duty_for_one_tick():
 
 
 def test_paper_input_disturbance_is_a_torque():
-    ev = events.InputDisturbance(start=10.0, value=300.0)
+    ev = events.InputDisturbance(start=0.015, value=300.0)  # the paper's "input 300"
     a = Plant(variant="paper", events=[ev])
     b = Plant(variant="paper")
     for p in (a, b):
         p.reset(theta0=0.01)
-        p._k = 6666
-    for k in range(3):
-        sa, sb = a.step_torque(1.0), b.step_torque(301.0 if k == 1 else 1.0)
+    for k in range(12):
+        sa, sb = a.step_torque(1.0), b.step_torque(301.0 if k == 10 else 1.0)
         assert sa.theta == sb.theta and sa.tau_wheel == sb.tau_wheel
 
 
