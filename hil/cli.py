@@ -17,6 +17,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run the main job on its embedded defaults")
     demo.set_defaults(func=_cmd_demo)
+    from hil.firmware import add_cli as add_firmware_cli
+
+    add_firmware_cli(sub)
     return parser
 
 

@@ -112,13 +112,17 @@ def flash(
     *,
     avrdude: str = "avrdude",
     baud: int = AVRDUDE_BAUD,
-    timeout_s: float = 120.0,
+    timeout_s: float = 60.0,
 ) -> FlashResult:
     """Write and verify `hex_path` (default: the built image) through the bootloader."""
     hex_path = Path(hex_path) if hex_path is not None else HEX_PATH
     if not hex_path.is_file():
         raise FirmwareError(f"hex: {hex_path} does not exist (run `hil firmware build`)")
     cmd = avrdude_command(port, hex_path, avrdude=avrdude, baud=baud)
+    # avrdude 7.1 spins at 100 % CPU after failing to open a missing port instead of
+    # exiting (measured), so a missing device path is refused before it starts.
+    if "/" in port and not Path(port).exists():
+        raise FirmwareError(f"port: {port} does not exist")
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
     except FileNotFoundError:
@@ -254,6 +258,46 @@ def memory_report(
         stack_isr=isr_depth,
         chain=chain,
     )
+
+
+# ---- `hil firmware ...` -----------------------------------------------------------
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    try:
+        hex_path = build()
+        rep = memory_report()
+    except FirmwareError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"built {hex_path}")
+    for line in rep.lines():
+        print(line)
+    return 0
+
+
+def _cmd_flash(args: argparse.Namespace) -> int:
+    try:
+        res = flash(args.port, args.hex, avrdude=args.avrdude, baud=args.baud)
+    except (FirmwareError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"flashed and verified {res.hex_path} on {res.port}")
+    return 0
+
+
+def add_cli(sub: argparse._SubParsersAction) -> None:
+    """Register `hil firmware build` and `hil firmware flash` on the `hil` parser."""
+    fw = sub.add_parser("firmware", help="build or flash the ATmega2560 firmware")
+    fsub = fw.add_subparsers(dest="firmware_command", required=True)
+    b = fsub.add_parser("build", help="make the .elf/.hex and print flash/RAM use")
+    b.set_defaults(func=_cmd_build)
+    f = fsub.add_parser("flash", help="write and verify the .hex through the bootloader")
+    f.add_argument("--port", required=True, help="serial port, e.g. /dev/ttyACM0 or a pty")
+    f.add_argument("--hex", type=Path, default=None, help=f"image (default {HEX_PATH})")
+    f.add_argument("--baud", type=int, default=AVRDUDE_BAUD)
+    f.add_argument("--avrdude", default="avrdude", help="avrdude executable")
+    f.set_defaults(func=_cmd_flash)
 
 
 def _main(argv: list[str] | None = None) -> int:
