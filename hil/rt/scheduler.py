@@ -28,10 +28,11 @@ import contextlib
 import ctypes
 import gc
 import os
+import select
 import struct
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -213,17 +214,33 @@ class TickScheduler:
             raise RuntimeError("TickScheduler: call start() first")
         return self._next_ns
 
-    def wait(self) -> Tick:
-        """Block until the next deadline; returns the tick with its measured lateness."""
+    def wait(self, fd: int | None = None, on_readable: Callable[[], object] | None = None) -> Tick:
+        """Block until the next deadline; returns the tick with its measured lateness.
+
+        With `fd`, the sleep is a `select` on it and `on_readable()` runs whenever it
+        has data (also once per spin iteration, where it must not block): arriving
+        frames get stamped when they arrive, not at the next tick.
+        """
         deadline = self.next_deadline_ns
         clock = time.monotonic_ns
-        now = clock()
-        rest = deadline - self.spin_ns - now
-        if rest > 0:
-            time.sleep(rest * 1e-9)
-        now = clock()
-        while now < deadline:
+        wake_at = deadline - self.spin_ns
+        if fd is None or on_readable is None:
+            rest = wake_at - clock()
+            if rest > 0:
+                time.sleep(rest * 1e-9)
             now = clock()
+            while now < deadline:
+                now = clock()
+        else:
+            fds = (fd,)
+            while (rest := wake_at - clock()) > 0:
+                r, _, _ = select.select(fds, (), (), rest * 1e-9)
+                if r:
+                    on_readable()
+            now = clock()
+            while now < deadline:
+                on_readable()
+                now = clock()
         late = now - deadline
         skipped = 0
         if late >= self.period_ns:
