@@ -1,0 +1,1 @@
+"""The host loops: lockstep (simulated time) and real time, on shared pieces."""
