@@ -9,7 +9,7 @@
  *   q (forward int16)                Q5.10    storage of q (int32)     Q5.26
  *   r (forward int16)                r·2^18   storage of r (int32)     r·2^34
  *   y_prev (int16)                   Q7.8     b·ψ, y (int32)           Q.23 / Q.20
- *   gradients G_m, G_v, h (int16)    Q8.7
+ *   gradients G_m, G_v, h (int16)    Q6.9
  */
 #include "control/fx.h"
 #include "control/laws.h"
@@ -44,6 +44,17 @@ static int32_t add_sat(int32_t a, int32_t b)
     int32_t s;
     if (__builtin_add_overflow(a, b, &s)) return b > 0 ? INT32_MAX : INT32_MIN;
     return s;
+}
+
+/* g·G·4 with the product clamped first: one learning step moves a parameter by at
+ * most 2^29 storage LSB (1 rad for m, v; 0.03 rad/(N·m) for r). */
+static int32_t step_x4(int16_t g, uint8_t fine, int16_t grad)
+{
+    int32_t s = fx_mul(g, grad);
+    if (fine) s >>= 8; /* g was scaled by 256 more: see rate2() */
+    if (s > (1l << 27)) s = 1l << 27;
+    if (s < -(1l << 27)) s = -(1l << 27);
+    return s * 4;
 }
 
 static int16_t recip_w(int32_t v_st)
@@ -158,6 +169,20 @@ static int16_t rate(float dt_mu_e2, float eps, uint32_t n, float n_scale, float 
     return fx_from_float(g, g_scale);
 }
 
+/* As rate(), with 8 more bits when the rate is small: a normalised rate is small
+ * exactly when ‖Q_s‖² is large, and a plain int16 would keep only a few bits. */
+static int16_t rate2(float dt_mu_e2, float eps, uint32_t n, float n_scale, float g_scale,
+                     uint8_t *fine)
+{
+    float g = dt_mu_e2 / (eps + (float)n * n_scale) * g_scale;
+    union {
+        float f;
+        uint32_t u;
+    } c = {g};
+    *fine = (uint8_t)(((c.u >> 23) & 0xFFu) < 127u + 7u); /* |g| < 128 */
+    return fx_from_float(g, *fine ? 256.0f : 1.0f);
+}
+
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
 {
     /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
@@ -212,56 +237,56 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
 
     const float mul = p->amortise ? 2.0f * CTL_DT_S : CTL_DT_S;
 
-    /* Gradients (Q8.7): G_m = ∂y/∂m = 2bψ·d/v, G_v = ∂y/∂v = G_m·d,
+    /* Gradients (Q6.9): G_m = ∂y/∂m = 2bψ·d/v, G_v = ∂y/∂v = G_m·d,
      * h = ∂y/∂x_r = b·q_i - G_m so that ∂y/∂r = h·y(N-1). */
     int16_t gm[NI][NF], gv[NI][NF], gh[NI][NF];
     uint32_t nq = 0, nm = 0, nv = 0, nh = 0;
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t a = fx_shr_sat(t[k], 13); /* b·ψ, Q5.10 */
         /* Norms from the high words of the squares: components below the kept
-         * resolution are negligible against ε. nq in Q.10, nm/nv/nh in units of 4. */
+         * resolution are negligible against ε. nq in Q.10; nm, nv, nh in Q.10 from a byte shift. */
         nq += (uint16_t)((uint16_t)fx_mulhi(b[k], b[k]) >> 4) + (uint16_t)fx_mulhi(gb[0][k], gb[0][k]) +
               (uint16_t)fx_mulhi(gb[1][k], gb[1][k]);
         for (uint8_t i = 0; i < NI; ++i) {
             int16_t w = p->w[i][k];
             int16_t pp = fx_mulsh(a, d[i][k], 11); /* 2bψd, Q5.10 */
-            int16_t g1 = fx_mulsh(pp, w, 12);      /* Q8.7 */
+            int16_t g1 = fx_mulsh(pp, w, 10);      /* Q6.9 */
             int16_t pd = fx_mulsh(pp, d[i][k], 12); /* 2bψd², Q5.10 */
-            int16_t g2 = fx_mulsh(pd, w, 12);
+            int16_t g2 = fx_mulsh(pd, w, 10);
             int16_t qi = (int16_t)(p->q[k][i + 1] >> 16);
-            int16_t g3 = fx_sat16((int32_t)(fx_mulhi(b[k], qi) >> 2) - g1);
+            int16_t g3 = fx_sat16((int32_t)fx_mulhi(b[k], qi) - g1);
             gm[i][k] = g1; gv[i][k] = g2; gh[i][k] = g3;
-            nm += (uint16_t)fx_mulhi(g1, g1);
-            nv += (uint16_t)fx_mulhi(g2, g2);
-            nh += (uint16_t)fx_mulhi(g3, g3);
+            nm += (uint32_t)fx_mul(g1, g1) >> 8; /* Q.10 */
+            nv += (uint32_t)fx_mul(g2, g2) >> 8;
+            nh += (uint32_t)fx_mul(g3, g3) >> 8;
         }
     }
 
     /* Variable learning rates η_s = μ_s/(ε + ‖Q_s‖²) (regularised eq. 48) and
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30). */
     if (mask & 1u) {
-        /* g·2^19 for the b terms, g·2^21 for the b·x_r terms: both products then
-         * land on Q5.26 with a byte shift. */
-        int16_t g = rate(CTL_DT_S * p->mu[0] * e2, p->eps, nq, 1.0f / 1024.0f, 524288.0f);
-        int16_t g4 = fx_sat16((int32_t)g * 4);
+        /* g in Q.16 (|g| < 0.5): g·b is Q.31 -> >>5, g·b·x_r is Q.29 -> >>3. */
+        int16_t g = rate(CTL_DT_S * p->mu[0] * e2, p->eps, nq, 1.0f / 1024.0f, 65536.0f);
         for (uint8_t k = 0; k < NF; ++k) {
-            p->q[k][0] = clamp32(add_sat(p->q[k][0], fx_mul(g, b[k]) >> 8), -Q_MAX, Q_MAX);
-            p->q[k][1] = clamp32(add_sat(p->q[k][1], fx_mul(g4, gb[0][k]) >> 8), -Q_MAX, Q_MAX);
-            p->q[k][2] = clamp32(add_sat(p->q[k][2], fx_mul(g4, gb[1][k]) >> 8), -Q_MAX, Q_MAX);
+            p->q[k][0] = clamp32(add_sat(p->q[k][0], fx_mul(g, b[k]) >> 5), -Q_MAX, Q_MAX);
+            p->q[k][1] = clamp32(add_sat(p->q[k][1], fx_mul(g, gb[0][k]) >> 3), -Q_MAX, Q_MAX);
+            p->q[k][2] = clamp32(add_sat(p->q[k][2], fx_mul(g, gb[1][k]) >> 3), -Q_MAX, Q_MAX);
         }
     }
     if (mask & 2u) {
-        int16_t g = rate(mul * p->mu[1] * e2, p->eps, nm, 4.0f, 4194304.0f);
+        uint8_t fine;
+        int16_t g = rate2(mul * p->mu[1] * e2, p->eps, nm, 1.0f / 1024.0f, 262144.0f, &fine);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k)
-                p->m[i][k] = clamp32(add_sat(p->m[i][k], fx_mul(g, gm[i][k])), -M_MAX, M_MAX);
+                p->m[i][k] = clamp32(add_sat(p->m[i][k], step_x4(g, fine, gm[i][k])), -M_MAX, M_MAX);
     }
     if (mask & 4u) {
-        int16_t g = rate(mul * p->mu[2] * e2, p->eps, nv, 4.0f, 4194304.0f);
+        uint8_t fine;
+        int16_t g = rate2(mul * p->mu[2] * e2, p->eps, nv, 1.0f / 1024.0f, 262144.0f, &fine);
         const int32_t vmin = (int32_t)(p->v_floor * A_ST);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k) {
-                int32_t vn = clamp32(add_sat(p->v[i][k], fx_mul(g, gv[i][k])), vmin, V_MAX);
+                int32_t vn = clamp32(add_sat(p->v[i][k], step_x4(g, fine, gv[i][k])), vmin, V_MAX);
                 p->v[i][k] = vn;
                 /* One Newton step w ← w(2 − v·w) keeps w = 1/v to int16 precision
                  * because v moves little per step; v·w from a 32×16 product. */
@@ -280,10 +305,12 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     if (mask & 8u) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
         float ypf = (float)yp * (1.0f / 256.0f);
-        int16_t g = rate(mul * p->mu[3] * e2 * ypf, p->eps, nh, ypf * ypf * 4.0f, 134217728.0f);
+        uint8_t fine;
+        int16_t g = rate2(mul * p->mu[3] * e2 * ypf, p->eps, nh, ypf * ypf / 1024.0f, 8388608.0f,
+                          &fine);
         for (uint8_t i = 0; i < NI; ++i)
             for (uint8_t k = 0; k < NF; ++k)
-                p->r[i][k] = clamp32(add_sat(p->r[i][k], fx_mul(g, gh[i][k])), -R_MAX, R_MAX);
+                p->r[i][k] = clamp32(add_sat(p->r[i][k], step_x4(g, fine, gh[i][k])), -R_MAX, R_MAX);
     }
     /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
      * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
