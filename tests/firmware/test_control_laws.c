@@ -1,0 +1,296 @@
+/* Control laws: sign, zero, reset, parameter validation, closed loop on the
+ * linearised saturated lean model, RIBTC boundedness and fixed-point saturation. */
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "control/controller.h"
+#include "control/fx.h"
+
+/* Default rig, linearised about upright: J_b θ̈ = MGL θ − c θ̇ − η_g τ_F. */
+#define J_B 1.49f
+#define MGL 43.4f
+#define ETA_G 0.8f
+#define C_TH 0.05f
+
+static uint32_t lcg_state;
+static float urand(float amp) /* seeded uniform in [-amp, amp] */
+{
+    lcg_state = lcg_state * 1664525u + 1013904223u;
+    return amp * ((float)(lcg_state >> 8) / 8388608.0f - 1.0f);
+}
+
+/* Closed loop with 4 plant sub-steps per period; returns max |θ| over the last
+ * second, or +inf if the body fell (|θ| > 0.5 rad). noise: rad and rad/s. */
+static float closed_loop(ctl_t *c, float theta0, float seconds, float n_th, float n_dth)
+{
+    float th = theta0, w = 0.0f, tail = 0.0f;
+    uint32_t steps = (uint32_t)(seconds / CTL_DT_S);
+    for (uint32_t n = 0; n < steps; ++n) {
+        ctl_meas_t m = {th + urand(n_th), w + urand(n_dth), 0.0f};
+        float tau = ctl_step(c, &m);
+        for (int s = 0; s < 4; ++s) {
+            float a = (MGL * th - C_TH * w - ETA_G * tau) / J_B;
+            w += a * (CTL_DT_S / 4);
+            th += w * (CTL_DT_S / 4);
+        }
+        if (fabsf(th) > 0.5f) return INFINITY;
+        if (n * CTL_DT_S > seconds - 1.0f && fabsf(th) > tail) tail = fabsf(th);
+    }
+    return tail;
+}
+
+static const float DEG = 0.017453293f;
+
+static void test_sign_positive_lean_positive_torque(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c;
+        ctl_init(&c, (ctl_id_t)id);
+        ctl_meas_t m = {1.5f * DEG, 0.0f, 0.0f};
+        float tau = ctl_step(&c, &m);
+        assert_true(tau > 0.5f);
+        ctl_init(&c, (ctl_id_t)id);
+        m.theta = -1.5f * DEG;
+        assert_true(ctl_step(&c, &m) < -0.5f);
+        /* a positive lean rate alone also asks for positive torque (damping) */
+        ctl_init(&c, (ctl_id_t)id);
+        ctl_meas_t r = {0.0f, 0.2f, 0.0f};
+        assert_true(ctl_step(&c, &r) > 0.0f);
+    }
+}
+
+static void test_zero_in_zero_out(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c;
+        ctl_init(&c, (ctl_id_t)id);
+        ctl_meas_t m = {0.0f, 0.0f, 0.0f};
+        for (int n = 0; n < 100; ++n) assert_true(fabsf(ctl_step(&c, &m)) < 0.02f);
+    }
+}
+
+static void test_reset_restores_initial_state(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c, fresh;
+        ctl_init(&c, (ctl_id_t)id);
+        ctl_init(&fresh, (ctl_id_t)id);
+        lcg_state = 3;
+        for (int n = 0; n < 300; ++n) {
+            ctl_meas_t m = {urand(0.05f), urand(0.5f), 0.0f};
+            ctl_step(&c, &m);
+        }
+        ctl_reset(&c);
+        assert_memory_equal(&c, &fresh, sizeof c);
+        ctl_meas_t m = {0.01f, 0.1f, 0.0f};
+        assert_true(ctl_step(&c, &m) == ctl_step(&fresh, &m));
+    }
+}
+
+static void test_set_param_rejects_bad_index_and_value(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c, before;
+        ctl_init(&c, (ctl_id_t)id);
+        before = c;
+        assert_true(ctl_set_param(&c, 99, 1.0f) < 0);
+        assert_true(ctl_set_param(&c, 0, -1.0f) < 0);
+        assert_true(ctl_set_param(&c, 0, NAN) < 0);
+        assert_true(ctl_set_param(&c, 0, INFINITY) < 0);
+        assert_true(ctl_set_param(&c, CTL_PARAM_TAU_MAX, 0.0f) < 0);
+        assert_memory_equal(&c, &before, sizeof c);
+        assert_int_equal(ctl_set_param(&c, CTL_PARAM_TAU_MAX, 3.0f), 0);
+        ctl_meas_t m = {0.3f, 0.0f, 0.0f};
+        assert_true(fabsf(ctl_step(&c, &m) - 3.0f) < 1e-6f);
+    }
+    ctl_t c;
+    ctl_init(&c, CTL_RIBTC);
+    assert_true(ctl_set_param(&c, 8, 2.0f) < 0); /* no third initial set */
+    assert_true(ctl_set_param(&c, 9, 16.0f) < 0);
+    assert_true(ctl_set_param(&c, 7, 0.001f) < 0); /* 1/v would not fit Q6.9 */
+    assert_int_equal(ctl_set_param(&c, 0, 3.0f), 0);
+    assert_true(c.u.ribtc.k1 == 3.0f);
+}
+
+static void test_each_law_balances_from_1p5_degrees(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c;
+        ctl_init(&c, (ctl_id_t)id);
+        lcg_state = 11;
+        float tail = closed_loop(&c, 1.5f * DEG, 10.0f, 0.0f, 0.0f);
+        assert_true(tail < 0.1f * DEG);
+        /* with sensor noise (0.05° inclinometer, 0.5°/s gyro, uniform) */
+        ctl_init(&c, (ctl_id_t)id);
+        tail = closed_loop(&c, 1.5f * DEG, 10.0f, 0.05f * DEG, 0.5f * DEG);
+        assert_true(tail < 0.5f * DEG);
+    }
+}
+
+static void test_ribtc_experimental_set_balances(void **st)
+{
+    (void)st;
+    ctl_t c;
+    ctl_init(&c, CTL_RIBTC);
+    assert_int_equal(ctl_set_param(&c, 8, 1.0f), 0);
+    lcg_state = 5;
+    assert_true(closed_loop(&c, 1.5f * DEG, 15.0f, 0.0f, 0.0f) < 0.2f * DEG);
+}
+
+static void test_large_lean_is_unrecoverable(void **st)
+{
+    /* η_g·τ_max = 4.5 N·m < MGL·θ beyond ~5.9°: no law may claim to save 8°. */
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c;
+        ctl_init(&c, (ctl_id_t)id);
+        assert_true(isinf(closed_loop(&c, 8.0f * DEG, 5.0f, 0.0f, 0.0f)));
+    }
+}
+
+static void test_ribtc_adaptation_bounded_with_large_errors(void **st)
+{
+    (void)st;
+    ctl_t c;
+    for (int amort = 0; amort < 2; ++amort) {
+        ctl_init(&c, CTL_RIBTC);
+        ctl_set_param(&c, 10, (float)amort);
+        lcg_state = 99;
+        for (int n = 0; n < 40000; ++n) {
+            float big = (n / 1000) % 2 ? 3.0f : 0.2f; /* blocks far outside every format */
+            ctl_meas_t m = {urand(big), urand(10.0f * big), urand(0.05f)};
+            float tau = ctl_step(&c, &m);
+            assert_true(isfinite(tau) && fabsf(tau) <= c.tau_max);
+        }
+        float q[24], mm[16], v[16], r[16], yp;
+        ctl_ribtc_get(&c, q, mm, v, r, &yp);
+        for (int i = 0; i < 24; ++i) assert_true(isfinite(q[i]) && fabsf(q[i]) <= 28.0f);
+        for (int i = 0; i < 16; ++i) {
+            assert_true(fabsf(mm[i]) <= 3.99f);
+            assert_true(v[i] >= c.u.ribtc.v_floor - 1e-6f && v[i] <= 3.99f);
+            assert_true(fabsf(r[i]) <= 0.124f);
+        }
+        /* 1/v tracked by Newton steps must still match v */
+        for (int i = 0; i < 2; ++i)
+            for (int k = 0; k < 8; ++k) {
+                float w = c.u.ribtc.w[i][k] / 512.0f;
+                assert_true(fabsf(w * v[i * 8 + k] - 1.0f) < 0.01f);
+            }
+        /* and it still balances afterwards from a fresh start of the network */
+        ctl_reset(&c);
+        assert_true(closed_loop(&c, 1.5f * DEG, 10.0f, 0.0f, 0.0f) < 0.1f * DEG);
+    }
+}
+
+static void test_ribtc_adapts_all_four_laws(void **st)
+{
+    (void)st;
+    ctl_t c, fresh;
+    ctl_init(&c, CTL_RIBTC);
+    fresh = c;
+    lcg_state = 7;
+    closed_loop(&c, 1.5f * DEG, 2.0f, 0.0f, 0.0f);
+    assert_memory_not_equal(c.u.ribtc.q, fresh.u.ribtc.q, sizeof c.u.ribtc.q);
+    assert_memory_not_equal(c.u.ribtc.m, fresh.u.ribtc.m, sizeof c.u.ribtc.m);
+    assert_memory_not_equal(c.u.ribtc.v, fresh.u.ribtc.v, sizeof c.u.ribtc.v);
+    assert_memory_not_equal(c.u.ribtc.r, fresh.u.ribtc.r, sizeof c.u.ribtc.r);
+}
+
+static void test_nonfinite_measurement_gives_zero_and_keeps_state(void **st)
+{
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c, before;
+        ctl_init(&c, (ctl_id_t)id);
+        before = c;
+        ctl_meas_t m = {NAN, 0.0f, 0.0f};
+        assert_true(ctl_step(&c, &m) == 0.0f);
+        m.theta = 0.0f;
+        m.theta_dot = INFINITY;
+        assert_true(ctl_step(&c, &m) == 0.0f);
+        assert_memory_equal(&c, &before, sizeof c);
+    }
+}
+
+static void test_fixed_point_saturates_instead_of_wrapping(void **st)
+{
+    (void)st;
+    assert_int_equal(fx_from_float(10.0f, 8192.0f), 32767);
+    assert_int_equal(fx_from_float(-10.0f, 8192.0f), -32768);
+    assert_int_equal(fx_from_float(NAN, 8192.0f), 0);
+    assert_int_equal(fx_from_float(INFINITY, 1.0f), 32767);
+    assert_int_equal(fx_from_float(-1.5f, 1.0f), -2);
+    assert_int_equal(fx_from_float(1.5f, 1.0f), 2);
+    assert_int_equal(fx_from_float(-1.4f, 1.0f), -1);
+    assert_int_equal(fx_shr_sat(0x7FFFFFFF, 8), 32767);
+    assert_int_equal(fx_shr_sat(-0x7FFFFFFF, 12), -32768);
+    assert_int_equal(fx_shr_sat(-4096, 12), -1);
+    assert_int_equal(fx_shr_sat(12345 << 10, 10), 12345);
+    assert_int_equal(fx_mulsh(-32768, -32768, 15), 32767); /* 1.0 · 1.0 in Q.15 */
+    /* exp table: exp(-s) within 2 LSB of Q1.15 over [0, 16] */
+    for (uint32_t s = 0; s < (16u << 24); s += 40961u) {
+        float ref = expf(-(float)s / 16777216.0f) * 32768.0f;
+        assert_true(fabsf((float)fx_exp_neg_q24(s) - fminf(ref, 32767.0f)) <= 2.0f);
+    }
+    assert_int_equal(fx_exp_neg_q24(0xFFFFFFFFu), 0);
+}
+
+static void test_duty_map_and_drive_loop(void **st)
+{
+    (void)st;
+    ctl_duty_map_t d;
+    ctl_duty_map_default(&d);
+    /* stall: duty for 1 N·m is R·τ/(N·K_t·V) */
+    assert_true(fabsf(ctl_torque_to_duty(&d, 1.0f, 0.0f) - 0.9f / (4 * 0.14f * 48)) < 1e-6f);
+    assert_true(ctl_torque_to_duty(&d, -1.0f, 0.0f) < 0.0f);
+    assert_true(ctl_torque_to_duty(&d, 100.0f, 1e4f) == 1.0f);
+    assert_true(ctl_torque_to_duty(&d, NAN, 0.0f) == 0.0f);
+    /* back-EMF compensation raises the duty for the same torque as the wheel spins */
+    assert_true(ctl_torque_to_duty(&d, 1.0f, 20.0f) > ctl_torque_to_duty(&d, 1.0f, 0.0f));
+
+    ctl_drive_t dr;
+    ctl_drive_init(&dr);
+    assert_true(ctl_drive_step(&dr, 1.0f, 0.0f, 0.01f) > 0.0f);
+    assert_true(ctl_drive_step(&dr, 1.0f, 0.0f, 0.01f) <= dr.duty_max);
+    ctl_drive_reset(&dr);
+    assert_true(ctl_drive_step(&dr, 0.0f, 1.0f, 0.01f) < 0.0f);
+    /* a unit-mass cart with duty -> 2 m/s² force reaches 1 m and stays */
+    ctl_drive_reset(&dr);
+    float x = 0.0f, v = 0.0f;
+    for (int n = 0; n < 2000; ++n) { /* 20 s at 10 ms */
+        float u = ctl_drive_step(&dr, 1.0f, x, 0.01f);
+        v += (2.0f * u - 0.5f * v) * 0.01f;
+        x += v * 0.01f;
+    }
+    assert_true(fabsf(x - 1.0f) < 0.02f);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_sign_positive_lean_positive_torque),
+        cmocka_unit_test(test_zero_in_zero_out),
+        cmocka_unit_test(test_reset_restores_initial_state),
+        cmocka_unit_test(test_set_param_rejects_bad_index_and_value),
+        cmocka_unit_test(test_each_law_balances_from_1p5_degrees),
+        cmocka_unit_test(test_ribtc_experimental_set_balances),
+        cmocka_unit_test(test_large_lean_is_unrecoverable),
+        cmocka_unit_test(test_ribtc_adaptation_bounded_with_large_errors),
+        cmocka_unit_test(test_ribtc_adapts_all_four_laws),
+        cmocka_unit_test(test_nonfinite_measurement_gives_zero_and_keeps_state),
+        cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
+        cmocka_unit_test(test_duty_map_and_drive_loop),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
