@@ -20,6 +20,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hil.firmware import add_cli as add_firmware_cli
 
     add_firmware_cli(sub)
+    from hil.campaign.cli import add_cli as add_campaign_cli
+
+    add_campaign_cli(sub)
     return parser
 
 

@@ -41,7 +41,7 @@ def error_record(spec: RunSpec, backend: str, mode: str, message: str) -> RunRec
         mode=mode,  # type: ignore[arg-type]
         seed=spec.seed,
         params=spec.params,
-        verdict=evaluate(spec.scenario.criteria, {}, ctx),
+        verdict=evaluate([], {}, ctx),  # no metrics to judge: the error is the verdict
     )
 
 
