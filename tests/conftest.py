@@ -1,0 +1,33 @@
+"""Session-wide fixtures shared by several suites."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+from hil.mqtt.broker import BrokerError, LocalMosquitto, find_mosquitto
+from hil.mqtt.settings import MqttSettings
+
+
+@pytest.fixture(scope="session")
+def mosquitto() -> Iterator[MqttSettings]:
+    """Settings for a real broker: ``HIL_TEST_MQTT_URL`` if set, else a private
+    ``mosquitto`` on a free loopback port (stopped at the end), else skip."""
+    url = os.environ.get("HIL_TEST_MQTT_URL")
+    if url:
+        yield MqttSettings.from_url(url)
+        return
+    if find_mosquitto() is None:
+        pytest.skip("no broker: HIL_TEST_MQTT_URL unset and no /usr/sbin/mosquitto")
+    broker = LocalMosquitto()
+    try:
+        broker.start()
+    except BrokerError as e:
+        broker.close()
+        pytest.skip(f"could not start a private mosquitto: {e}")
+    try:
+        yield broker.settings()
+    finally:
+        broker.close()
