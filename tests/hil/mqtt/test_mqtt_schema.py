@@ -84,8 +84,9 @@ def _examples() -> list:
         PresencePayload(rig="rig-1", state="busy", run_id="run-9", pid=42),
         WakePayload(rig="rig-1", run_id="run-9"),
         RunStatusPayload(run_id="run-9", state="finished", verdict="pass", telemetry=stats),
-        TelemetryBatch(run_id="run-9", seq=0, every=13, samples=[sample_from_tuple(ROW)],
-                       stats=stats),
+        TelemetryBatch(
+            run_id="run-9", seq=0, every=13, samples=[sample_from_tuple(ROW)], stats=stats
+        ),
         CampaignProgressPayload(campaign_id="c1", state="running", total=10, done=4, failed=1),
     ]
 
@@ -149,8 +150,9 @@ def test_campaign_counts_checked() -> None:
     with pytest.raises(PayloadError, match="exceeds total"):
         decode(
             topics.campaign_progress("c1"),
-            json.dumps({"schema": 1, "campaign_id": "c1", "state": "running", "total": 2,
-                        "done": 3}),
+            json.dumps(
+                {"schema": 1, "campaign_id": "c1", "state": "running", "total": 2, "done": 3}
+            ),
         )
 
 
