@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, ClassVar
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hil.criteria import Backend, Mode
-from hil.protocol import Ack, Config, ConfigError, ConfigOp, Fault, Hello, Message, encode
+from hil.protocol import Ack, Config, ConfigError, ConfigOp, Fault, Hello, Message, Sensor, encode
 
 if TYPE_CHECKING:
     from hil.scenario import Scenario
@@ -288,10 +288,10 @@ class LockstepRig(Rig):
         """One control period (1.5 ms of simulated time): deliver `frames` (in order, from
         the period's start, back to back at line rate), run the firmware, collect."""
 
-    def prime(self, sample_frame: bytes) -> None:
+    def prime(self, sample: Sensor) -> None:
         """Deliver the run's first SENSOR sample before arming (so the firmware never
         steps on a sample that is not the plant's), and align the period boundaries to
         the firmware's own tick where the back-end has one. Default: deliver it."""
-        self.send(sample_frame)
+        self.send(encode(sample))
         for r in self.wait(self.period_s):
             self._note(r)

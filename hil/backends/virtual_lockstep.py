@@ -1,0 +1,253 @@
+"""`virtual` back-end in lockstep: the unchanged firmware ELF in the virtual Mega,
+advanced one control period (24 000 cycles) per loop tick in simulated time.
+
+Each period's SENSOR bytes enter UART0 at the period's start; every byte the chip sends
+comes back stamped with the cycle its stop bit left, so round trips are exact.
+
+Period boundaries are aligned to the firmware's own Timer1 tick (`prime`): the firmware
+owns its timing, so the host finds, by probing, the latest moment a SENSOR frame can
+start and still be used by the next tick, and starts each period `sensor_lead_cycles`
+before that. With that phase a step of up to ~24 000 − frame time − ACTUATOR time
+(~17 000 cycles) answers within the period that sent the sample; a slower step shows
+as a deadline miss, as it would on the bench.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import ClassVar
+
+from hil.backends.base import LockstepRig, PeriodIO, Received, RigError
+from hil.protocol import (
+    Actuator,
+    Config,
+    ConfigOp,
+    Hello,
+    Sensor,
+    Status,
+    StreamDecoder,
+    encode,
+)
+from hil.virtual_mega import (
+    F_CPU_HZ,
+    PWM_REGISTERS,
+    AdvanceResult,
+    HarnessError,
+    LockstepMega,
+)
+
+PERIOD_CYCLES = 24_000
+BYTE_CYCLES = 160  # 8N1 at 1 Mbaud
+BOOT_TIMEOUT_CYCLES = 16 * PERIOD_CYCLES  # HELLO comes ~72 000 cycles after reset
+PROBE_SEQ_BASE = 0xF000
+_OCR4A, _OCR4B, _PORTA = PWM_REGISTERS["OCR4A"][0], PWM_REGISTERS["OCR4B"][0], 0x22
+
+
+class VirtualLockstepRig(LockstepRig):
+    backend: ClassVar = "virtual"
+    has_firmware_clock: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        firmware: str | Path,
+        *,
+        sensor_lead_cycles: int = 480,
+        check_pwm: bool = True,
+        reply_timeout_s: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if not 0 <= sensor_lead_cycles < PERIOD_CYCLES // 2:
+            raise ValueError(
+                f"sensor_lead_cycles: {sensor_lead_cycles} not in [0, {PERIOD_CYCLES // 2})"
+            )
+        self.firmware = Path(firmware)
+        self.sensor_lead_cycles = sensor_lead_cycles
+        self.check_pwm = check_pwm
+        self.reply_timeout_s = reply_timeout_s
+        self.mega: LockstepMega | None = None
+        self._dec = StreamDecoder()
+        self._partial = bytearray()
+        self._pending = bytearray()
+        self._nominal = 0  # cycle at the end of the last requested window
+        self._aligned = False
+        self.phase: dict[str, int] | None = None  # alignment facts, for the trace meta
+        self.rx_dropped = 0
+        self.resets = 0
+
+    @property
+    def decoder(self) -> StreamDecoder:
+        return self._dec
+
+    @property
+    def pid(self) -> int | None:
+        return self.mega.pid if self.mega is not None else None
+
+    # -- low level ------------------------------------------------------------------
+    def _advance(
+        self, cycles: int, rx: Sequence[tuple[int, bytes]] = (), regs: bool = False
+    ) -> tuple[AdvanceResult, list[Received]]:
+        if self.mega is None:
+            raise RigError("virtual: rig is not open")
+        try:
+            res = self.mega.advance(cycles, rx=[(o, b) for o, b in rx if b], regs=regs)
+        except HarnessError as e:
+            raise RigError(f"virtual Mega harness: {e}") from None
+        self._nominal += cycles
+        if res.state.dead:
+            raise RigError(
+                f"virtual Mega: firmware CPU {res.state.name.lower()} at pc 0x{res.pc:x} "
+                f"(cycle {res.cycle})"
+            )
+        self.rx_dropped = res.rx_dropped
+        self.resets = res.resets
+        return res, self._decode(res.tx)
+
+    def _decode(self, tx: list[tuple[int, bytes]]) -> list[Received]:
+        out: list[Received] = []
+        part = self._partial
+        for cyc, b in tx:
+            part += b
+            if b == b"\x00":
+                for m in self._dec.feed(part):
+                    out.append(Received(m, cyc / F_CPU_HZ, cyc))
+                part.clear()
+        return out
+
+    # -- Rig ------------------------------------------------------------------------
+    def open(self) -> Hello:
+        if not self.firmware.is_file():
+            raise RigError(f"firmware: no such file {self.firmware} (make -C firmware avr)")
+        try:
+            self.mega = LockstepMega.start(self.firmware, timeout=self.reply_timeout_s)
+        except HarnessError as e:
+            raise RigError(f"virtual Mega harness: {e}") from None
+        self._nominal = self.mega.cycle
+        waited = 0
+        while self.hello is None and waited < BOOT_TIMEOUT_CYCLES:
+            _, rs = self._advance(PERIOD_CYCLES)
+            waited += PERIOD_CYCLES
+            for r in rs:
+                self._note(r)
+        if self.hello is None:
+            # The boot HELLO can be lost (e.g. a garbled first byte): ask for one.
+            self.request_hello()
+        assert self.hello is not None
+        return self.hello
+
+    def close(self) -> None:
+        if self.mega is not None:
+            try:
+                self.mega.close()
+            finally:
+                self.mega = None
+
+    def send(self, data: bytes) -> None:
+        self._pending += data
+
+    def _take_pending(self) -> bytes:
+        b = bytes(self._pending)
+        self._pending.clear()
+        return b
+
+    def wait(self, seconds: float) -> list[Received]:
+        cycles = max(1, round(seconds * F_CPU_HZ))
+        if self._aligned:  # keep the period boundaries on the firmware's tick phase
+            cycles = -(-cycles // PERIOD_CYCLES) * PERIOD_CYCLES
+        return self._advance(cycles, [(0, self._take_pending())])[1]
+
+    def period(self, frames: Sequence[bytes]) -> PeriodIO:
+        start = self._nominal
+        data = b"".join(frames) + self._take_pending()
+        res, rs = self._advance(PERIOD_CYCLES, [(0, data)], regs=self.check_pwm)
+        pwm = None
+        if res.regs is not None:
+            a = res.regs.reg(_OCR4A, 2)
+            b = res.regs.reg(_OCR4B, 2)
+            port = res.regs.reg(_PORTA)
+            pwm = (-a if port & 0x01 else a, -b if port & 0x02 else b)
+        return PeriodIO(
+            received=rs,
+            sensor_cycle=start if frames else None,
+            rx_dropped=res.rx_dropped,
+            pwm=pwm,
+        )
+
+    # -- alignment --------------------------------------------------------------------
+    def prime(self, sample: Sensor) -> None:
+        """Find the firmware's tick phase with the run's first sample, then align.
+
+        Disarmed, the firmware answers every tick with an ACTUATOR a fixed time after
+        the tick. A probe injects the sample (a fresh seq each time) d cycles before
+        one such ACTUATOR and checks whether that ACTUATOR used it (echoes its seq,
+        not STALE); the smallest such d is found by bisection. Every probe carries the
+        run's own first sample, so the firmware holds exactly that when it is armed.
+        """
+        if self.mega is None:
+            raise RigError("virtual: rig is not open")
+        self.request(Config(0, ConfigOp.DISARM), "disarm before aligning")
+        _, rs = self._advance(3 * PERIOD_CYCLES)
+        acts = [r for r in rs if isinstance(r.msg, Actuator)]
+        if len(acts) < 2:
+            raise RigError("virtual: firmware sends no ACTUATOR per period while disarmed")
+        a0 = acts[-1].cycle
+        assert a0 is not None
+        frame_len = len(encode(sample))
+        lo = frame_len * BYTE_CYCLES  # injected this late it cannot be complete by the tick
+        hi = PERIOD_CYCLES + lo - BYTE_CYCLES
+        n_probe = 0
+
+        def used(d: int) -> bool:
+            nonlocal n_probe
+            n_probe += 1
+            seq = (PROBE_SEQ_BASE + n_probe) & 0xFFFF
+            m = -(-(self._nominal + d - a0) // PERIOD_CYCLES) + 1
+            target = a0 + m * PERIOD_CYCLES  # a future ACTUATOR stamp
+            inject = target - d
+            probe = Sensor(seq, sample.incl_raw, sample.gyro_raw, sample.enc_raw, 0.0, 0)
+            upto = target + PERIOD_CYCLES // 2
+            _, got = self._advance(upto - self._nominal, [(inject - self._nominal, encode(probe))])
+            for r in got:
+                self._note(r)
+                if (
+                    isinstance(r.msg, Actuator)
+                    and r.cycle is not None
+                    and abs(r.cycle - target) < PERIOD_CYCLES // 2
+                ):
+                    return r.msg.seq == seq and not r.msg.status & Status.STALE
+            raise RigError("virtual: the ACTUATOR pattern changed while aligning")
+
+        if not used(hi):
+            raise RigError("virtual: firmware did not use a SENSOR sent a period ahead")
+        while hi - lo > 8:
+            mid = (lo + hi) // 2
+            if used(mid):
+                hi = mid
+            else:
+                lo = mid
+        # Period start: the injection that just makes it, moved `lead` earlier.
+        d_start = hi + self.sensor_lead_cycles
+        start_phase = (a0 - d_start) % PERIOD_CYCLES
+        skip = (start_phase - self._nominal) % PERIOD_CYCLES
+        for r in self._advance(skip)[1]:
+            self._note(r)
+        # Hand the firmware the run's sample once more under its real seq, so that the
+        # arming period and tick 0 see one and the same sample.
+        self._pending = bytearray(encode(sample)) + self._pending
+        self._aligned = True
+        self.phase = {
+            "actuator_stamp_mod_period": a0 % PERIOD_CYCLES,
+            "latest_sensor_start_before_actuator": hi,
+            "period_start_mod_period": start_phase,
+            "sensor_lead_cycles": self.sensor_lead_cycles,
+            "probes": n_probe,
+        }
+
+    def describe(self) -> dict[str, object]:
+        return {
+            **super().describe(),
+            "firmware": str(self.firmware),
+            "period_cycles": PERIOD_CYCLES,
+            "alignment": self.phase,
+            "check_pwm": self.check_pwm,
+        }

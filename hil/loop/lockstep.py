@@ -1,0 +1,220 @@
+"""The lockstep loop: plant and firmware advance together in simulated time.
+
+Per tick k (plant time t_k = k·dt, one control period):
+1. sample the plant's sensors at t_k and send SENSOR {seq = k+1 mod 2^16, raw counts,
+   x_ref(t_k) when the run moves} — through the fault injector;
+2. run the rig one period (`LockstepRig.period`) and decode what it sent;
+3. integrate the plant over [t_k, t_k+1) with the duty held from the previous tick
+   (`hil.loop.common.DutyHold`: a duty reported during tick k first applies to tick
+   k+1; tick 0 runs at duty 0);
+4. append the trace row.
+
+Timing is exact in simulated time: round trip = stop bit of the ACTUATOR echoing this
+tick's seq − start of this tick's SENSOR; compute cycles come from that ACTUATOR;
+a deadline miss is a tick whose sample no ACTUATOR answered within the tick. Host
+lateness is NaN (there is no wall clock to be late against).
+
+A rig failure (dead or hung harness, crashed CPU, firmware reset) ends the loop with
+`error` set and the ticks so far kept.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from hil.backends.base import LockstepRig, RigError
+from hil.loop.common import (
+    SEQ_MOD,
+    DutyHold,
+    FaultInjection,
+    Injector,
+    LinkCounters,
+    TickRecord,
+    row,
+    sensor_frame,
+    timing_summary,
+)
+from hil.protocol import Ack, Actuator, Fault, FaultCode, Hello
+from hil.trace import TraceBuilder
+from hil.virtual_mega import F_CPU_HZ
+from plant_emulator import Plant
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class LoopResult:
+    builder: TraceBuilder
+    error: str | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ticks(self) -> int:
+        return len(self.builder)
+
+
+def _fault_name(code: int) -> str:
+    try:
+        return FaultCode(code).name
+    except ValueError:
+        return f"code {code}"
+
+
+def run_lockstep(
+    rig: LockstepRig,
+    plant: Plant,
+    ticks: int,
+    *,
+    theta_ref: Callable[[float], float] = lambda t: 0.0,
+    x_ref: Callable[[float], float] | None = None,
+    injection: FaultInjection | None = None,
+    progress: Progress | None = None,
+    progress_every: int = 64,
+    arm: bool = True,
+) -> LoopResult:
+    """Run `ticks` control periods on an open, configured rig; the plant is at its
+    initial state. `x_ref` given: the position reference rides in every SENSOR frame.
+    Arms the rig first (after `prime`) unless `arm` is False, disarms at the end."""
+    if plant.variant != "rig":
+        raise ValueError("plant: the firmware commands duties; use the 'rig' plant variant")
+    if ticks < 0:
+        raise ValueError(f"ticks: {ticks} < 0")
+    builder = TraceBuilder(capacity=max(ticks, 1))
+    res = LoopResult(builder)
+    inj = Injector(injection)
+    link = LinkCounters()
+    hold = DutyHold()
+    faults: list[dict[str, Any]] = []
+    rtts: list[float] = []
+    cycles: list[int] = []
+    pwm_checked = pwm_mismatch = 0
+    first_mismatch: dict[str, Any] | None = None
+    clock = rig.has_firmware_clock
+    dt = plant.params.dt
+
+    # The rig decodes with its own decoder; the link counters read it.
+    link.decoder = getattr(rig, "decoder", link.decoder)
+
+    try:
+        first = plant.sensor_readings()
+        t0 = plant.t
+        msg0, _ = sensor_frame(1, first, None if x_ref is None else x_ref(t0))
+        rig.prime(msg0)
+        if arm:
+            rig.arm()
+    except RigError as e:
+        res.error = f"before the run: {e}"
+        res.meta = {"link": link.summary(), "fault_injection": inj.summary()}
+        return res
+
+    k = 0
+    try:
+        for k in range(ticks):
+            start = plant.state
+            rd = plant.sensor_readings()
+            t = start.t
+            seq = (k + 1) % SEQ_MOD
+            tr = theta_ref(t)
+            xr = x_ref(t) if x_ref is not None else 0.0
+            _, frame = sensor_frame(seq, rd, xr if x_ref is not None else None)
+            wire = inj.apply(k, frame)
+            io = rig.period([wire] if wire is not None else [])
+
+            answer: Actuator | None = None
+            answer_cycle: int | None = None
+            last: Actuator | None = None
+            for r in io.received:
+                m = r.msg
+                if isinstance(m, Actuator):
+                    link.note_actuator(m)
+                    hold.receive(m)
+                    last = m
+                    if m.seq == seq and answer is None:
+                        answer, answer_cycle = m, r.cycle
+                elif isinstance(m, Fault):
+                    faults.append(
+                        {"tick": k, "t": t, "code": _fault_name(m.code), "detail": m.detail}
+                    )
+                elif isinstance(m, Hello):
+                    raise RigError(
+                        f"firmware reset mid-run at tick {k} (HELLO, reset cause "
+                        f"0x{m.reset_cause:02x})"
+                    )
+                elif isinstance(m, Ack) and not m.ok:
+                    raise RigError(f"firmware NAKed CONFIG op {m.op} mid-run (err {m.err})")
+            if io.rx_dropped is not None:
+                link.rx_dropped = io.rx_dropped
+
+            rtt = math.nan
+            if clock and answer_cycle is not None and io.sensor_cycle is not None:
+                rtt = (answer_cycle - io.sensor_cycle) / F_CPU_HZ
+                rtts.append(rtt)
+            fw_cycles = -1
+            if clock and last is not None:
+                fw_cycles = last.cycles
+                cycles.append(last.cycles)
+            if io.pwm is not None and last is not None:
+                pwm_checked += 1
+                if io.pwm != (last.duty_lean, last.duty_drive):
+                    pwm_mismatch += 1
+                    if first_mismatch is None:
+                        first_mismatch = {
+                            "tick": k,
+                            "registers": list(io.pwm),
+                            "reported": [last.duty_lean, last.duty_drive],
+                        }
+
+            duty_lean, duty_drive = hold.lean, hold.drive
+            end = plant.step(duty_lean, duty_drive)
+            hold.advance()
+            builder.append_row(
+                row(
+                    TickRecord(
+                        start=start,
+                        end=end,
+                        seq=seq,
+                        readings=rd,
+                        theta_ref=tr,
+                        x_ref=xr,
+                        duty_lean=duty_lean,
+                        duty_drive=duty_drive,
+                        fw_cycles=fw_cycles,
+                        fw_status=last.status if last is not None else 0,
+                        rtt=rtt,
+                        deadline_miss=answer is None,
+                        bad_frames=link.total,
+                    )
+                )
+            )
+            if progress is not None and (k + 1) % progress_every == 0:
+                progress(k + 1, ticks)
+    except RigError as e:
+        res.error = f"tick {k} (t = {k * dt:.4f} s): {e}"
+
+    if res.error is None:
+        try:
+            rig.disarm()
+        except RigError as e:
+            res.error = f"after the run: {e}"
+    if progress is not None:
+        progress(len(builder), ticks)
+    res.meta = {
+        "link": link.summary(),
+        "fault_injection": inj.summary(),
+        "firmware_faults": faults,
+        "rtt_s": timing_summary(rtts),
+        "fw_cycles": timing_summary(cycles),
+        "pwm_check": {
+            "checked": pwm_checked,
+            "mismatches": pwm_mismatch,
+            "first_mismatch": first_mismatch,
+        },
+        "zoh_rule": "duty reported during tick k applies to tick k+1; tick 0 at duty 0",
+        "rig_faults_outside_loop": [
+            {"t": t, "code": _fault_name(f.code), "detail": f.detail} for t, f in rig.log.faults
+        ],
+    }
+    return res
