@@ -23,6 +23,11 @@ def build_parser() -> argparse.ArgumentParser:
     from hil.campaign.cli import add_cli as add_campaign_cli
 
     add_campaign_cli(sub)
+    from api.cli import add_cli as add_service_cli
+    from hil.agent.cli import add_cli as add_agent_cli
+
+    add_service_cli(sub)
+    add_agent_cli(sub)
     return parser
 
 
