@@ -115,6 +115,7 @@ class BatchPlant:
         self._thd = np.array(np.broadcast_to(theta_dot0, (n,)), dtype=np.float64)
         self._phd = np.array(np.broadcast_to(phi_dot0, (n,)), dtype=np.float64)
         self._i = np.zeros(n)
+        self._phi = np.zeros(n)  # flywheel angle relative to the body, for its encoder
         self._x = np.array(np.broadcast_to(x0, (n,)), dtype=np.float64)
         self._xd = np.array(np.broadcast_to(x_dot0, (n,)), dtype=np.float64)
         self._fallen = np.zeros(n, dtype=bool)
@@ -195,13 +196,16 @@ class BatchPlant:
         rg = sensors.gyro_counts(self._yg + self._bg + sc.g_std * nz["gyro"].next() + off[1], ARRAY)
         self._bg = self._bg + sc.g_rw_step * nz["gyro_rw"].next()
         re = sensors.enc_counts(self._x + off[2], sc.enc_r, ARRAY)
+        rf = sensors.flywheel_enc_counts(self._phi, self._c.N, ARRAY).astype(np.int64)
         out = np.stack([ri, rg, re]).astype(np.int64)
         if fx is not None:
             last = self._last if self._last is not None else out
             out = np.where(fx.mode == HOLD, last, out)
             out = np.where(fx.mode == VALUE, fx.value, out)
         self._last = out
-        return BatchSensorReadings(out[0].copy(), out[1].copy(), out[2].copy())
+        return BatchSensorReadings(
+            out[0].copy(), out[1].copy(), out[2].copy(), np.broadcast_to(rf, (self.n,)).copy()
+        )
 
     def step(self, duty_lean: Any, duty_drive: Any = 0.0) -> BatchState:
         if self.variant != "rig":
@@ -265,6 +269,7 @@ class BatchPlant:
                 drive_sat = drive_sat | dlim
             else:
                 drive_sat = drive_sat | (np.abs(core.drive_current(Vd, xd, c)) >= c.d_Imax)
+        self._phi = self._phi + 0.5 * self.dt * (self._phd + phd)  # as Plant._advance
         self._th, self._thd, self._phd, self._i, self._x, self._xd = th, thd, phd, i, x, xd
         self._fallen = fallen
         self._sat = core.sat_bits(duty_sat, cur_lim, phd, drive_sat, c, m).astype(np.int64)

@@ -114,6 +114,7 @@ class Plant:
         self._k = 0
         self._th, self._thd, self._phd = float(theta0), float(theta_dot0), float(phi_dot0)
         self._i = 0.0
+        self._phi = 0.0  # flywheel angle relative to the body, for its encoder
         self._x, self._xd = float(x0), float(x_dot0)
         self._fallen = False
         self._sat = 0
@@ -193,6 +194,7 @@ class Plant:
         rg = sensors.gyro_counts(self._yg + self._bg + sc.g_std * nz["gyro"].next() + off[1], FLOAT)
         self._bg += sc.g_rw_step * nz["gyro_rw"].next()
         re = sensors.enc_counts(self._x + off[2], sc.enc_r, FLOAT)
+        rf = int(sensors.flywheel_enc_counts(self._phi, self._c.N, FLOAT))
         out = [int(ri), int(rg), int(re)]
         if fx is not None:
             last = self._last if self._last is not None else out
@@ -202,7 +204,7 @@ class Plant:
                 elif fx.mode[s] == VALUE:
                     out[s] = fx.value[s]
         self._last = out
-        return SensorReadings(out[0], out[1], out[2])
+        return SensorReadings(out[0], out[1], out[2], rf)
 
     def step(self, duty_lean: float, duty_drive: float = 0.0) -> PlantState:
         """Advance one control period with the duties held (`rig` variant)."""
@@ -264,6 +266,9 @@ class Plant:
                 drive_sat = drive_sat or dlim
             else:
                 drive_sat = drive_sat or abs(core.drive_current(Vd, xd, c)) >= c.d_Imax
+        # Trapezoid over the tick: the encoder only needs the angle to well under one
+        # count (7.9e-4 rad) per tick, and the substep states are not kept.
+        self._phi += 0.5 * p.dt * (self._phd + phd)
         self._th, self._thd, self._phd, self._i, self._x, self._xd = th, thd, phd, i, x, xd
         self._fallen = fallen
         self._sat = core.sat_bits(duty_sat, cur_lim, phd, drive_sat, c, FLOAT)

@@ -4,6 +4,9 @@ The firmware converts counts to SI, so the scales here are part of the wire cont
   inclinometer  Murata SCL3300 angle output: deg = raw · 90 / 16384, int16, ±90° used
   gyroscope     InvenSense MPU-6050 at ±250 °/s: 131 LSB per °/s, int16 saturating
   encoder       drive wheel: 2048 counts per revolution, int32 wrapping
+  flywheel enc  quadrature on the flywheel motor shaft: 500 lines ×4 = 2000 counts per
+                motor revolution, gear 4 → 8000 counts per flywheel revolution (relative
+                to the body), a uint16 hardware counter that wraps
 """
 
 from __future__ import annotations
@@ -20,6 +23,10 @@ INCL_RAW_MAX = 16384  # ±90°
 GYRO_LSB_PER_DPS = 131.0
 GYRO_RAW_MIN, GYRO_RAW_MAX = -32768, 32767
 ENC_COUNTS_PER_REV = 2048
+FLY_ENC_COUNTS_PER_MOTOR_REV = 2000  # 500-line encoder, both edges of both channels
+FLY_ENC_GEAR = 4.0  # nominal motor:flywheel ratio the firmware assumes (MotorParams.N)
+FLY_ENC_COUNTS_PER_REV = FLY_ENC_COUNTS_PER_MOTOR_REV * FLY_ENC_GEAR  # per flywheel rev
+FLY_ENC_MOD = 1 << 16
 RAD2DEG = 180.0 / math.pi
 
 
@@ -71,6 +78,7 @@ class SensorReadings:
     incl_raw: int
     gyro_raw: int
     enc_raw: int
+    flywheel_enc_raw: int = 0  # uint16, wraps
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,6 +86,7 @@ class BatchSensorReadings:
     incl_raw: np.ndarray
     gyro_raw: np.ndarray
     enc_raw: np.ndarray
+    flywheel_enc_raw: np.ndarray
 
 
 def lag_alpha(tau: float, dt: float) -> float:
@@ -149,6 +158,23 @@ def enc_counts(x: Any, radius: Any, m: Any) -> Any:
     """Encoder raw from forward position in m, wrapped into int32 like the counter."""
     n = m.rint(x / (2.0 * math.pi * radius) * ENC_COUNTS_PER_REV)
     return (n + 2**31) % 2**32 - 2**31
+
+
+def flywheel_enc_counts(phi: Any, gear: Any, m: Any) -> Any:
+    """Flywheel encoder raw from the flywheel angle relative to the body (rad).
+
+    The encoder sits on the motor shaft, which turns `gear` (the plant's actual ratio)
+    times the flywheel; a quadrature counter steps at edges, hence floor, and the
+    16-bit counter wraps."""
+    n = m.floor(phi * gear / (2.0 * math.pi) * FLY_ENC_COUNTS_PER_MOTOR_REV)
+    return n % FLY_ENC_MOD
+
+
+def flywheel_speed_from_counts(delta: Any, dt: float) -> Any:
+    """The firmware's raw speed: a wrapped count difference over one period → rad/s of
+    the flywheel relative to the body, assuming the nominal gear."""
+    d = (np.asarray(delta, dtype=np.int64) + FLY_ENC_MOD // 2) % FLY_ENC_MOD - FLY_ENC_MOD // 2
+    return d * (2.0 * math.pi / FLY_ENC_COUNTS_PER_REV) / dt
 
 
 def incl_from_raw(raw: Any) -> Any:
