@@ -25,12 +25,14 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import serial
 
+from hil.backends.base import RigError
 from hil.protocol import (
     Ack,
     Config,
@@ -48,7 +50,7 @@ READ_CHUNK = 4096
 MAX_PENDING_TX = 4096
 
 
-class LinkError(RuntimeError):
+class LinkError(RigError):
     """The link failed; the message says why (the run ends as `error` with it)."""
 
 
@@ -65,7 +67,7 @@ class HandshakeError(LinkError):
 
 
 @dataclass(frozen=True, slots=True)
-class Received:
+class Arrival:
     t_ns: int  # CLOCK_MONOTONIC when the chunk completing this frame was read
     msg: Message
 
@@ -123,11 +125,24 @@ class SerialLink:
             raise PortGoneError(f"port {port}: cannot open ({e})") from e
         link = cls(ser, port)
         try:
+            link._set_vmin()
             link._handshake(hello_wait_s, hello_timeout_s, request_every_s)
         except BaseException:
             link.close()
             raise
         return link
+
+    def _set_vmin(self) -> None:
+        # pyserial leaves VMIN = VTIME = 0 (it times out with select), under which an
+        # empty read returns 0 bytes, the same as end of file. With VMIN = 1 and the fd
+        # non-blocking, "no data" is EAGAIN and 0 bytes means the port is gone.
+        try:
+            attrs = termios.tcgetattr(self._fd)
+            attrs[6][termios.VMIN] = 1
+            attrs[6][termios.VTIME] = 0
+            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+        except termios.error as e:
+            raise PortGoneError(f"port {self.port}: cannot set VMIN ({e})") from e
 
     def _handshake(self, wait_s: float, timeout_s: float, every_s: float) -> None:
         start = time.monotonic()
@@ -190,14 +205,14 @@ class SerialLink:
             raise PortGoneError(f"port {self.port}: select failed ({e})") from e
         return self.pump() if r else 0
 
-    def receive(self) -> list[Received]:
+    def receive(self) -> list[Arrival]:
         """Decode what `pump` collected. Raises FirmwareResetError on an unsolicited HELLO."""
         return self._receive(accept_hello=False)
 
-    def _receive(self, accept_hello: bool) -> list[Received]:
+    def _receive(self, accept_hello: bool) -> list[Arrival]:
         if not self._chunks:
             return []
-        out: list[Received] = []
+        out: list[Arrival] = []
         chunks, self._chunks = self._chunks, []
         for t, data in chunks:
             for msg in self.decoder.feed(data):
@@ -212,13 +227,17 @@ class SerialLink:
                 self._hello_ack_pending = (
                     isinstance(msg, Ack) and msg.op == ConfigOp.REQUEST_HELLO and msg.ok
                 )
-                out.append(Received(t, msg))
+                out.append(Arrival(t, msg))
         return out
 
     def send(self, msg: Message) -> int:
-        """Queue one frame and write as much as the port takes now; returns the write
-        time (CLOCK_MONOTONIC ns)."""
-        data = self._tx_pending + encode(msg) if self._tx_pending else encode(msg)
+        """Encode and `write` one message; returns the write time (CLOCK_MONOTONIC ns)."""
+        return self.write(encode(msg))
+
+    def write(self, frame: bytes) -> int:
+        """Queue one encoded frame and write as much as the port takes now; returns the
+        write time (CLOCK_MONOTONIC ns)."""
+        data = self._tx_pending + frame if self._tx_pending else frame
         try:
             n = os.write(self._fd, data)
         except BlockingIOError:
@@ -247,7 +266,7 @@ class SerialLink:
         *,
         timeout_s: float = 0.3,
         retries: int = 2,
-        on_message: Callable[[Received], None] | None = None,
+        on_message: Callable[[Arrival], None] | None = None,
     ) -> Ack:
         """Send CONFIG and wait for its ACK (matched by token); resend on silence.
 

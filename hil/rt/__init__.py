@@ -1,4 +1,4 @@
-"""Real-time support for the HIL loop: tick scheduling and timing summaries."""
+"""Real-time support for the HIL loop: tick scheduling and process settings."""
 
 from hil.rt.scheduler import (
     AppliedSettings,
@@ -7,14 +7,11 @@ from hil.rt.scheduler import (
     TickScheduler,
     realtime_context,
 )
-from hil.rt.stats import LATE_BINS_S, summarize
 
 __all__ = [
-    "LATE_BINS_S",
     "AppliedSettings",
     "RealtimeSettings",
     "Tick",
     "TickScheduler",
     "realtime_context",
-    "summarize",
 ]

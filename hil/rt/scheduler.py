@@ -214,6 +214,17 @@ class TickScheduler:
             raise RuntimeError("TickScheduler: call start() first")
         return self._next_ns
 
+    def shift(self, delta_ns: int) -> int:
+        """Move the grid by `delta_ns` (|delta| < period), from the next deadline on; if
+        that deadline would already be (nearly) past, it moves one period later instead,
+        so a shift never shows up as lateness nor bursts. Returns the applied shift."""
+        nxt = self.next_deadline_ns + delta_ns
+        if nxt < time.monotonic_ns() + self.spin_ns + self.period_ns // 8:
+            nxt += self.period_ns
+            delta_ns += self.period_ns
+        self._next_ns = nxt
+        return delta_ns
+
     def wait(self, fd: int | None = None, on_readable: Callable[[], object] | None = None) -> Tick:
         """Block until the next deadline; returns the tick with its measured lateness.
 

@@ -1,0 +1,113 @@
+"""The `virtual` back-end in real time: the firmware ELF in a wall-clock virtual Mega,
+reached through its pty by the same serial link a real board uses.
+
+The rig owns the harness: it starts it on `open()` and stops it on `close()`. With a
+`bootloader` (and a `flash_image` file) the chip boots the Mega's STK500v2 bootloader
+first, so `hil firmware flash --port PTY` works against it; see docs/virtual_mega.md.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import ClassVar
+
+from hil.backends.base import RigError
+from hil.backends.serial import RealtimeRig
+from hil.criteria import Backend
+from hil.protocol import Hello
+from hil.virtual_mega import HarnessError, RealtimeMega
+
+
+class VirtualRealtimeRig(RealtimeRig):
+    backend: ClassVar[Backend] = "virtual"
+
+    def __init__(
+        self,
+        firmware: str | os.PathLike[str] | None,
+        *,
+        bootloader: str | os.PathLike[str] | None = None,
+        flash_image: str | os.PathLike[str] | None = None,
+        reset_on_open: bool = True,
+        harness_args: tuple[str, ...] = (),
+        harness_fifo_priority: int | None = 40,
+        **options: object,
+    ) -> None:
+        super().__init__(**options)  # type: ignore[arg-type]
+        if firmware is None and bootloader is None:
+            raise ValueError("firmware: give an ELF/HEX, or a bootloader with a flash image")
+        self.firmware = Path(firmware) if firmware is not None else None
+        self.bootloader = bootloader
+        self.flash_image = flash_image
+        self.reset_on_open = reset_on_open
+        self.harness_args = harness_args
+        self.harness_fifo_priority = harness_fifo_priority
+        self.harness_sched = "SCHED_OTHER"
+        self.mega: RealtimeMega | None = None
+        self.final_status: list[str] = []  # the harness's status lines, kept at close
+
+    def start_harness(self) -> RealtimeMega:
+        """Start the harness only (e.g. to flash it before `open`); idempotent."""
+        if self.mega is None:
+            try:
+                self.mega = RealtimeMega.start(
+                    self.firmware,
+                    *self.harness_args,
+                    bootloader=self.bootloader,
+                    flash_image=self.flash_image,
+                    reset_on_open=self.reset_on_open,
+                )
+            except HarnessError as e:
+                raise RigError(f"virtual Mega: {e}") from e
+            if self.harness_fifo_priority is not None:
+                # Under load a SCHED_OTHER harness falls behind the wall clock and drops
+                # the lag ("slips"), which moves the firmware's tick phase; below the
+                # loop's priority it still never delays the loop.
+                try:
+                    os.sched_setscheduler(
+                        self.mega.pid, os.SCHED_FIFO, os.sched_param(self.harness_fifo_priority)
+                    )
+                    self.harness_sched = f"SCHED_FIFO {self.harness_fifo_priority}"
+                except OSError as e:
+                    self.harness_sched = f"SCHED_OTHER (FIFO refused: {e})"
+        return self.mega
+
+    def port_path(self) -> str:
+        return self.start_harness().pty_path
+
+    def open(self) -> Hello:
+        try:
+            return super().open()
+        except BaseException:
+            self.close()
+            raise
+
+    def explain(self, err: RigError) -> RigError:
+        # When the pty vanished because the harness died, its exit reason is the news.
+        if self.mega is not None:
+            reason = self.mega.poll()
+            if reason is not None:
+                return RigError(f"virtual Mega exited ({reason}); link: {err}")
+        return err
+
+    def check_alive(self) -> None:
+        if self.mega is not None and (reason := self.mega.poll()) is not None:
+            raise RigError(f"virtual Mega exited: {reason}")
+
+    def harness_status(self) -> list[str]:
+        return self.mega.status_lines() if self.mega is not None else []
+
+    def describe(self) -> dict[str, object]:
+        d = super().describe()
+        d["firmware"] = str(self.firmware) if self.firmware is not None else None
+        d["bootloader"] = str(self.bootloader) if self.bootloader is not None else None
+        d["harness_pid"] = self.mega.pid if self.mega is not None else None
+        d["harness_sched"] = self.harness_sched
+        return d
+
+    def close(self) -> None:
+        super().close()
+        if self.mega is not None:
+            self.mega.stop()
+            self.final_status = self.mega.status_lines()
+            self.mega = None
