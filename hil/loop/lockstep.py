@@ -101,7 +101,9 @@ def run_lockstep(
     try:
         first = plant.sensor_readings()
         t0 = plant.t
-        msg0, _ = sensor_frame(1, first, None if x_ref is None else x_ref(t0))
+        # Seq 0 for the priming copy of sample 0: the arming period's answer then never
+        # passes for tick 0's (seq 1), even when it arrives inside tick 0.
+        msg0, _ = sensor_frame(0, first, None if x_ref is None else x_ref(t0))
         rig.prime(msg0)
         if arm:
             rig.arm()
