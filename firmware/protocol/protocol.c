@@ -8,7 +8,7 @@
 #endif
 
 /* Field layout lengths (bytes after version and type, before the CRC). */
-#define LEN_SENSOR 15u
+#define LEN_SENSOR 17u
 #define LEN_ACTUATOR 12u
 #define LEN_CONFIG 7u
 #define LEN_ACK 3u
@@ -99,6 +99,7 @@ static int encode_fields(const proto_msg_t *msg, uint8_t *p)
         put_u32(p + 6, (uint32_t)s->enc_raw);
         put_f32(p + 10, s->x_ref);
         p[14] = s->flags;
+        put_u16(p + 15, s->flywheel_enc_raw);
         return LEN_SENSOR;
     }
     case MSG_ACTUATOR: {
@@ -222,6 +223,7 @@ proto_err_t proto_decode_frame(uint8_t *frame, uint8_t len, proto_msg_t *msg)
         s->enc_raw = (int32_t)get_u32(p + 6);
         s->x_ref = get_f32(p + 10);
         s->flags = p[14];
+        s->flywheel_enc_raw = get_u16(p + 15);
         return PROTO_OK;
     }
     case MSG_ACTUATOR: {

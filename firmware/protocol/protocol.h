@@ -122,6 +122,7 @@ typedef struct {
     int32_t enc_raw;  /* drive encoder, 2048 counts per wheel revolution */
     float x_ref;      /* drive position reference, m (if flags & X_REF_VALID) */
     uint8_t flags;
+    uint16_t flywheel_enc_raw; /* flywheel motor encoder, 2000 counts per motor rev, wraps */
 } proto_sensor_t;
 
 typedef struct {

@@ -33,7 +33,7 @@ from hil.protocol.messages import (
 
 _HDR = struct.Struct("<BB")
 _CRC = struct.Struct("<H")
-_SENSOR = struct.Struct("<HhhifB")
+_SENSOR = struct.Struct("<HhhifBH")
 _ACTUATOR = struct.Struct("<HhhHI")
 _CONFIG = struct.Struct("<BBBf")
 _ACK = struct.Struct("<BBB")
@@ -55,6 +55,7 @@ _FIELDS: dict[type, tuple[tuple[str, str], ...]] = {
         ("enc_raw", "i32"),
         ("x_ref", "f32"),
         ("flags", "u8"),
+        ("flywheel_enc_raw", "u16"),
     ),
     Actuator: (
         ("seq", "u16"),
@@ -133,7 +134,9 @@ def _hello_fields(m: Hello) -> bytes:
 _PACKERS: dict[type, tuple[int, Callable[[Message], bytes]]] = {
     Sensor: (
         MsgType.SENSOR,
-        lambda m: _SENSOR.pack(m.seq, m.incl_raw, m.gyro_raw, m.enc_raw, m.x_ref, m.flags),
+        lambda m: _SENSOR.pack(
+            m.seq, m.incl_raw, m.gyro_raw, m.enc_raw, m.x_ref, m.flags, m.flywheel_enc_raw
+        ),
     ),
     Actuator: (
         MsgType.ACTUATOR,

@@ -121,6 +121,9 @@ class Sensor:
     enc_raw: int
     x_ref: float = 0.0  # m, used by the firmware when flags has SENSOR_X_REF_VALID
     flags: int = 0
+    # Flywheel motor encoder, uint16 wrapping (2000 counts per motor rev, gear 4): the
+    # firmware's flywheel speed. Default 0 reads as a wheel at rest.
+    flywheel_enc_raw: int = 0
 
 
 @dataclass(frozen=True, slots=True)

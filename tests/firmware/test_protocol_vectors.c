@@ -77,6 +77,7 @@ static void parse_fields(const char *type, char **save, proto_msg_t *m)
         m->u.sensor.enc_raw = (int32_t)ival(save, "enc_raw");
         m->u.sensor.x_ref = fval(save, "x_ref");
         m->u.sensor.flags = (uint8_t)ival(save, "flags");
+        m->u.sensor.flywheel_enc_raw = (uint16_t)ival(save, "flywheel_enc_raw");
     } else if (strcmp(type, "ACTUATOR") == 0) {
         m->type = MSG_ACTUATOR;
         m->u.actuator.seq = (uint16_t)ival(save, "seq");
@@ -130,6 +131,7 @@ static void assert_msg_equal(const proto_msg_t *a, const proto_msg_t *b)
         assert_int_equal(a->u.sensor.enc_raw, b->u.sensor.enc_raw);
         assert_memory_equal(&a->u.sensor.x_ref, &b->u.sensor.x_ref, 4);
         assert_int_equal(a->u.sensor.flags, b->u.sensor.flags);
+        assert_int_equal(a->u.sensor.flywheel_enc_raw, b->u.sensor.flywheel_enc_raw);
         break;
     case MSG_ACTUATOR:
         assert_int_equal(a->u.actuator.seq, b->u.actuator.seq);

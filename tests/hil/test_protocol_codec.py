@@ -32,6 +32,7 @@ MESSAGES = [
     Hello(0, 1, 0, "b" * 24, tuple((i, "n" * 8) for i in range(8))),
     Sensor(7, -1, 1, -1, -2.5, 1),
     Sensor(0, 0, 0, 0),
+    Sensor(1, 2, 3, 4, 0.0, 0, 65535),
     Actuator(99, -255, 255, Status.ARMED | Status.SAT_LEAN, 23999),
     Config(17, ConfigOp.SET_PARAM, 3, 0.125),
     Config(0, ConfigOp.DISARM),
@@ -83,6 +84,8 @@ def test_ack_ok_property() -> None:
         (Sensor(0, 0, 0, 1 << 31), "Sensor.enc_raw"),
         (Sensor(0, 0, 0, 0, 1e40), "Sensor.x_ref"),
         (Sensor(0, 0, 0, 0, 0.0, 1.5), "Sensor.flags"),  # type: ignore[arg-type]
+        (Sensor(0, 0, 0, 0, 0.0, 0, 65536), "Sensor.flywheel_enc_raw"),
+        (Sensor(0, 0, 0, 0, 0.0, 0, -1), "Sensor.flywheel_enc_raw"),
         (Actuator(0, 0, 0, -1, 0), "Actuator.status"),
         (Config(0, 300), "Config.op"),
         (Fault(1, 1 << 40), "Fault.detail"),
