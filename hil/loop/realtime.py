@@ -372,6 +372,8 @@ def run_realtime(
                 builder.append_row(row(pending))
                 pending = None
         except (RigError, OSError) as e:
+            if isinstance(e, RigError):
+                e = rig.explain(e)
             error = str(e) or type(e).__name__
             stopped = "error"
         except KeyboardInterrupt:

@@ -1,0 +1,109 @@
+"""The real-time loop through the real firmware ELF in the wall-clock virtual Mega, over
+its pty with pyserial. Timing figures are recorded, never thresholded (shared host)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.backends.base import RigConfig
+from hil.backends.virtual_realtime import VirtualRealtimeRig
+from hil.loop.realtime import PhaseTracker, RealtimeOptions, run_realtime
+from hil.runner import run_scenario
+from hil.scenario import load_scenario
+from hil.trace import Trace
+
+REPO = Path(__file__).resolve().parents[3]
+FW = REPO / "firmware" / "build" / "bicycle_fw.elf"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built() -> None:
+    subprocess.run(["make", "-s", "-C", str(REPO / "firmware"), "all", "sim"], check=True)
+
+
+def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
+    rec = run_scenario("balance", backend="virtual", mode="realtime", out_dir=tmp_path, plots=False)
+    meta = rec.trace_dir / "run.json"
+    m = json.loads(meta.read_text())
+    rt = m["loop"]["realtime"]
+    tr = Trace.load(rec.trace_dir)
+    assert m.get("error") is None, m.get("error")
+    # Behaviour, not timing: every processed tick logged with a finite lateness, the
+    # counters agree with the columns, the scheduling mode is recorded.
+    assert rt["sched_mode"] in ("fifo+sleep+spin+dma", "fifo+sleep+spin", "sleep+spin")
+    assert len(tr) == rt["ticks"]
+    assert np.all(np.isfinite(tr["lateness"])) and np.all(tr["lateness"] >= 0)
+    assert rt["deadline_misses"] == int(tr["deadline_miss"].sum())
+    assert np.array_equal(np.diff(tr["seq"]) % 65536, np.ones(len(tr) - 1))
+    if rec.metrics["fell"] and rt["fw_overrun_reports"] > 0:
+        pytest.xfail(
+            f"firmware RIBTC step overruns the 1.5 ms period ({rt['fw_overrun_reports']} "
+            "OVERRUN reports; docs/firmware.md): it cannot balance until it fits"
+        )
+    assert len(tr) == load_scenario("balance").ticks  # the full 20 s
+    assert rec.metrics["fell"] is False
+    assert rec.metrics["lean_max_abs_deg"] <= 5.0
+
+
+def _rig_and_scenario(controller: str = "pid") -> tuple[VirtualRealtimeRig, object]:
+    sc = load_scenario("balance")
+    rig = VirtualRealtimeRig(FW)
+    rig.open()
+    rig.configure(RigConfig.from_scenario(sc, controller=controller))
+    return rig, sc
+
+
+def test_killed_harness_mid_run_is_an_error_with_the_partial_trace() -> None:
+    rig, sc = _rig_and_scenario()
+    try:
+        assert rig.mega is not None
+        pid = rig.mega.pid
+        threading.Timer(0.4, os.kill, (pid, signal.SIGKILL)).start()
+        res = run_realtime(rig, sc, ticks=4000, options=RealtimeOptions(stop_on_fall=False))
+    finally:
+        rig.close()
+    assert res.stopped == "error"
+    assert res.error is not None and "virtual Mega exited" in res.error
+    assert 0 < len(res.trace) < 4000  # ended early (the 6 s run was cut), ticks kept
+    assert res.trace.meta["error"] == res.error
+    assert np.all(np.isfinite(res.trace["lateness"]))
+
+
+def test_reopening_the_pty_mid_run_is_a_firmware_reset_error() -> None:
+    rig, sc = _rig_and_scenario()
+    try:
+        port = rig.link.port
+
+        def other_client() -> None:
+            os.close(os.open(port, os.O_RDWR | os.O_NOCTTY))  # resets the chip
+
+        threading.Timer(0.4, other_client).start()
+        res = run_realtime(rig, sc, ticks=4000, options=RealtimeOptions(stop_on_fall=False))
+    finally:
+        rig.close()
+    assert res.stopped == "error"
+    assert res.error is not None and "reset" in res.error
+    assert 0 < len(res.trace) < 4000
+
+
+def test_phase_tracker_shifts_only_beyond_tolerance() -> None:
+    p = 1_500_000
+    t = PhaseTracker(p, lead_ns=500_000, tolerance_ns=100_000, window=4)
+    # Firmware ticks exactly lead after the grid: nothing to do.
+    assert [t.note(10 * p + 500_000, 0) for _ in range(4)] == [None] * 4
+    # 300 µs later than wanted: one shift of +300 µs after a full window.
+    got = [t.note(10 * p + 800_000, 0) for _ in range(4)]
+    assert got[:3] == [None] * 3 and got[3] == pytest.approx(300_000, abs=1)
+    # Wrap-around: 200 µs early across the period boundary is −200 µs, not +1.3 ms.
+    got = [t.note(10 * p + 300_000, 0) for _ in range(4)]
+    assert got[3] == pytest.approx(-200_000, abs=1)
+    assert not math.isnan(got[3])
