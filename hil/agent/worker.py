@@ -87,8 +87,8 @@ def _execute(job: dict[str, Any], out_dir: str, result_path: str, progress: Any)
 
         scen = Scenario.model_validate(job["scenario"])
 
-        def on_progress(frac: float) -> None:
-            progress.value = float(frac)
+        def on_progress(done: int, total: int) -> None:
+            progress.value = done / total if total else 0.0
 
         rec = run_scenario(
             scen,
@@ -97,6 +97,7 @@ def _execute(job: dict[str, Any], out_dir: str, result_path: str, progress: Any)
             port=job.get("port"),
             out_dir=Path(out_dir),
             progress=on_progress,
+            rig_options=job.get("options") or None,
         )
         data = rec.model_dump(mode="json")
     except Exception as e:  # the run broke: an `error` result, with the traceback kept
@@ -222,20 +223,21 @@ class Agent:
     def _upload(self, run_id: int, attempt: int, out: Path, record: dict[str, Any]) -> None:
         """Artifacts first, then the result (which closes the attempt). Both idempotent."""
         names: dict[str, Path] = {}
-        trace_dir = record.get("trace_dir")
-        if trace_dir and Path(trace_dir).is_dir():
-            for p in sorted(Path(trace_dir).rglob("*")):
-                if p.is_file():
-                    names["trace/" + p.relative_to(trace_dir).as_posix()] = p
-            record["trace_dir"] = "trace"
-        else:
-            record["trace_dir"] = None
         plots = []
-        for p in map(Path, record.get("plots") or []):
+        plot_files = {Path(p).resolve() for p in record.get("plots") or []}
+        for p in sorted(plot_files):
             if p.is_file():
                 names[f"plots/{p.name}"] = p
                 plots.append(f"plots/{p.name}")
         record["plots"] = plots
+        trace_dir = record.get("trace_dir")
+        if trace_dir and Path(trace_dir).is_dir():
+            for p in sorted(Path(trace_dir).rglob("*")):
+                if p.is_file() and p.resolve() not in plot_files:
+                    names["trace/" + p.relative_to(trace_dir).as_posix()] = p
+            record["trace_dir"] = "trace"
+        else:
+            record["trace_dir"] = None
         if (out / "error.txt").is_file():
             names["error.txt"] = out / "error.txt"
         for name, p in names.items():
