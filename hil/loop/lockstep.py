@@ -74,10 +74,13 @@ def run_lockstep(
     progress: Progress | None = None,
     progress_every: int = 64,
     arm: bool = True,
+    stop_on_fall: bool = True,
 ) -> LoopResult:
     """Run `ticks` control periods on an open, configured rig; the plant is at its
     initial state. `x_ref` given: the position reference rides in every SENSOR frame.
-    Arms the rig first (after `prime`) unless `arm` is False, disarms at the end."""
+    Arms the rig first (after `prime`) unless `arm` is False, disarms at the end.
+    `stop_on_fall`: end the run at the first tick the robot lies down (the state is
+    terminal; like the real-time loop, `meta["stopped"]` says why the run ended)."""
     if plant.variant != "rig":
         raise ValueError("plant: the firmware commands duties; use the 'rig' plant variant")
     if ticks < 0:
@@ -113,6 +116,7 @@ def run_lockstep(
         return res
 
     k = 0
+    stopped = "duration"
     try:
         for k in range(ticks):
             start = plant.state
@@ -193,8 +197,12 @@ def run_lockstep(
             )
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, ticks)
+            if stop_on_fall and end.fallen:
+                stopped = "fallen"
+                break
     except RigError as e:
         res.error = f"tick {k} (t = {k * dt:.4f} s): {e}"
+        stopped = "error"
 
     if res.error is None:
         try:
@@ -204,6 +212,7 @@ def run_lockstep(
     if progress is not None:
         progress(len(builder), ticks)
     res.meta = {
+        "stopped": stopped,
         "link": link.summary(),
         "fault_injection": inj.summary(),
         "firmware_faults": faults,

@@ -24,8 +24,10 @@ def test_native_run_saves_a_reproducible_record(tmp_path) -> None:  # type: igno
     assert rec.verdict.outcome in (Outcome.PASSED, Outcome.FAILED)
     assert rec.trace_dir is not None and rec.plots and all(p.is_file() for p in rec.plots)
     tr = Trace.load(rec.trace_dir)
-    assert len(tr) == 1000 and rec.metrics["ticks"] == 1000
     meta = json.loads((rec.trace_dir / "run.json").read_text())
+    assert len(tr) == rec.metrics["ticks"]
+    # 1000 ticks unless the robot fell first (the loop stops at a fall: terminal state).
+    assert len(tr) == 1000 or (meta["loop"]["stopped"] == "fallen" and tr["fallen"][-1] == 1)
     assert meta["scenario"]["name"] == "balance" and meta["seed"] == 1
     assert meta["build_id"] and meta["packages"]["numpy"]
     assert meta["verdict"]["outcome"] == rec.verdict.outcome.value
@@ -94,3 +96,39 @@ def test_bad_backend_and_variant_are_named(tmp_path) -> None:  # type: ignore[no
         run_scenario("balance", backend="nope", out_dir=tmp_path, overrides=SHORT)
     with pytest.raises(ValueError, match=r"plant\.variant"):
         run_scenario("paper_sim_case1", backend="native", out_dir=tmp_path)
+
+
+# -- end to end through the firmware image ------------------------------------------------
+
+
+@needs_elf
+@pytest.mark.xfail(
+    strict=True,
+    reason="firmware today: RIBTC's step takes ~70-90k cycles (> the 24k budget, "
+    "docs/controllers.md) and no law holds the rig plant (stall-form duty map clamps "
+    "near 0.19, flywheel free speed ~16 rad/s); strict, so a fixed firmware shows as XPASS",
+)
+def test_ribtc_firmware_balances_in_the_virtual_mega(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    rec = run_scenario("balance", backend="virtual", out_dir=tmp_path)
+    assert rec.verdict.outcome is Outcome.PASSED, rec.verdict.reasons
+
+
+@needs_elf
+def test_native_and_virtual_agree_statistically(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    # PID: its step fits the budget, so virtual differs from native only by what the
+    # wire and the chip add (and any float difference between AVR and host builds).
+    sets = ("duration=1.5 s", *PID)
+    out: dict[str, list[float]] = {"native": [], "virtual": []}
+    for backend in out:
+        for seed in (1, 2, 3):
+            rec = run_scenario(
+                "balance", backend=backend, out_dir=tmp_path, overrides=sets, seed=seed,
+                plots=False,
+            )  # fmt: skip
+            assert rec.verdict.error is None
+            m = rec.metrics
+            out[backend].append(m["fall_time_s"] if m["fell"] else 1.5)
+    nat, vir = np.array(out["native"]), np.array(out["virtual"])
+    assert abs(nat.mean() - vir.mean()) <= 0.05 * nat.mean() + 3 * 0.0015
