@@ -1,0 +1,138 @@
+"""HIL loop speed and timing, one JSON line per figure.
+
+- lockstep speed (simulated s per wall s) for `virtual` and `native` (goal ≥ 5× and
+  ≥ 500×), through Engineer A's `run_lockstep`;
+- real-time tick lateness p50/p99/p99.9/max and round trip p50/p99 through the virtual
+  Mega's pty, with the scheduling mode that actually ran (goal: lateness p99 ≤ 20 µs,
+  no missed period on an idle host);
+- `--modes`: bare tick lateness of each scheduling mode (no I/O), to choose the default.
+
+Usage: .venv/bin/python bench/loop.py [--seconds 5] [--controller pid] [--modes]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from hil.backends import make_rig
+from hil.backends.base import RigConfig
+from hil.loop.lockstep import run_lockstep
+from hil.loop.realtime import RealtimeOptions, run_realtime
+from hil.rt import RealtimeSettings, TickScheduler, realtime_context
+from hil.scenario import load_scenario
+
+
+def _us(v: float | None) -> float | None:
+    return None if v is None else round(v * 1e6, 1)
+
+
+def lockstep(backend: str, seconds: float, controller: str) -> dict:
+    sc = load_scenario("balance")
+    ticks = round(seconds / sc.dt)
+    with make_rig(backend, "lockstep") as rig:
+        rig.configure(RigConfig.from_scenario(sc, controller=controller))
+        plant = sc.make_plant()
+        t0 = time.perf_counter()
+        res = run_lockstep(rig, plant, ticks, stop_on_fall=False)
+        wall = time.perf_counter() - t0
+    sim = len(res.builder) * sc.dt
+    return {
+        "bench": "lockstep_speed",
+        "backend": backend,
+        "controller": controller,
+        "sim_s": sim,
+        "wall_s": round(wall, 3),
+        "speed_x": round(sim / wall, 2),
+        "error": res.error,
+    }
+
+
+def realtime(seconds: float, controller: str) -> dict:
+    sc = load_scenario("balance")
+    with make_rig("virtual", "realtime") as rig:
+        rig.configure(RigConfig.from_scenario(sc, controller=controller))
+        res = run_realtime(
+            rig, sc, ticks=round(seconds / sc.dt), options=RealtimeOptions(stop_on_fall=False)
+        )
+    m = res.meta["realtime"]
+    lat, rtt = m["lateness"], m["rtt"]
+    return {
+        "bench": "realtime_virtual",
+        "controller": controller,
+        "sched_mode": m["sched_mode"],
+        "ticks": m["ticks"],
+        "lateness_p50_us": _us(lat["p50"]),
+        "lateness_p99_us": _us(lat["p99"]),
+        "lateness_p999_us": _us(lat["p999"]),
+        "lateness_max_us": _us(lat["max"]),
+        "lateness_over": m["lateness_over"],
+        "skipped_periods": m["skipped_periods"],
+        "rtt_p50_us": _us(rtt["p50"]),
+        "rtt_p99_us": _us(rtt["p99"]),
+        "deadline_misses": m["deadline_misses"],
+        "phase_shifts": len(m["phase_shifts_us"]),
+        "harness_status": (rig.final_status or [""])[-1],
+        "error": res.error,
+        "load_avg": os.getloadavg()[0],
+    }
+
+
+def modes(seconds: float) -> list[dict]:
+    out = []
+    candidates = {
+        "sleep": RealtimeSettings(fifo=False, dma_latency=False, spin_s=0.0),
+        "sleep+spin": RealtimeSettings.plain(),
+        "fifo+sleep+spin": RealtimeSettings(dma_latency=False),
+        "fifo+sleep+spin+dma": RealtimeSettings(),
+    }
+    for name, st in candidates.items():
+        with realtime_context(st) as ap:
+            s = TickScheduler(1.5e-3, st.spin_s)
+            s.start()
+            n = round(seconds / 1.5e-3)
+            lat = np.array([s.wait().lateness_s for _ in range(n)])
+        p50, p99, p999 = np.percentile(lat, [50, 99, 99.9])
+        out.append(
+            {
+                "bench": "tick_mode",
+                "asked": name,
+                "ran": ap.mode,
+                "ticks": n,
+                "p50_us": _us(float(p50)),
+                "p99_us": _us(float(p99)),
+                "p999_us": _us(float(p999)),
+                "max_us": _us(float(lat.max())),
+                "skipped": s.skipped_total,
+                "load_avg": os.getloadavg()[0],
+            }
+        )
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--controller", default="pid")
+    ap.add_argument("--modes", action="store_true")
+    a = ap.parse_args()
+    if a.modes:
+        for line in modes(a.seconds):
+            print(json.dumps(line), flush=True)
+        return 0
+    for backend in ("native", "virtual"):
+        print(json.dumps(lockstep(backend, a.seconds, a.controller)), flush=True)
+    print(json.dumps(realtime(a.seconds, a.controller)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
