@@ -65,7 +65,7 @@ int main(void)
             uint32_t missed = now - handled - 1u;
             handled = now;
             uint32_t start = cycles_now();
-            rt_raw_t raw = {0, 0, 0};
+            rt_raw_t raw = {0, 0, 0, 0};
             uint8_t err = 0;
             if (rt_source(&rt) == PROTO_SOURCE_REAL) err = sensors_read(&raw);
             rt_out_t o = rt_step(&rt, &raw, err);

@@ -21,12 +21,13 @@ int16_t actuation_quantise(float duty)
     return (int16_t)(v >= 0.0f ? v + 0.5f : v - 0.5f);
 }
 
-act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float x, float x_ref)
+act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float wheel_speed, float x,
+                            float x_ref)
 {
     act_result_t r;
     /* The law's own clamp is the torque limit the map saturates at. */
     a->map.tau_max = c->tau_max;
-    float dl = ctl_torque_to_duty(&a->map, tau, 0.0f);
+    float dl = ctl_torque_to_duty(&a->map, tau, wheel_speed);
     float dd = ctl_drive_step(&a->drive, x_ref, x, CTL_DT_S);
     r.duty_lean = actuation_quantise(dl);
     r.duty_drive = actuation_quantise(dd);

@@ -21,9 +21,10 @@ typedef struct {
 void actuation_init(act_t *a);
 /* Forget the drive loop's state (on ARM). */
 void actuation_reset(act_t *a);
-/* `tau` from ctl_step; x and x_ref in m. The flywheel speed is not measured by the
- * firmware, so the map runs in its stall form (wheel speed 0). */
-act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float x, float x_ref);
+/* `tau` from ctl_step; `wheel_speed` (rad/s, flywheel relative to the body, from the
+ * motor encoder, runtime/estimator.h) feeds the map's back-EMF term; x, x_ref in m. */
+act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, float wheel_speed, float x,
+                            float x_ref);
 /* Duty in [−1, 1] → signed compare value, rounded half away from zero. */
 int16_t actuation_quantise(float duty);
 

@@ -67,6 +67,7 @@ void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
     }
     ctl_init(&rt->ctl, CTL_PID);
     actuation_init(&rt->act);
+    est_init(&rt->est);
     emit_hello(rt);
     if (reset_cause & PROTO_RESET_WATCHDOG) emit_fault(rt, FAULT_WATCHDOG_RESET, reset_cause);
 }
@@ -81,9 +82,14 @@ static uint8_t config(rt_t *rt, const proto_config_t *c)
         if (c->index >= CTL_COUNT || c->index >= 8 || !(rt->available & (1u << c->index)))
             return CFG_ERR_BAD_INDEX;
         ctl_init(&rt->ctl, (ctl_id_t)c->index);
+        /* The measurement-stage settings are part of a controller's setup: the host
+         * sends SELECT then the parameters, so they start from the defaults too. */
+        est_init(&rt->est);
         return CFG_OK;
     case CFG_SET_PARAM: {
-        int r = ctl_set_param(&rt->ctl, c->index, c->value);
+        int r = c->index >= RT_PARAM_FIRST && c->index <= RT_PARAM_LAST
+                    ? est_set_param(&rt->est, c->index, c->value)
+                    : ctl_set_param(&rt->ctl, c->index, c->value);
         return r == 0 ? CFG_OK : (r == -1 ? CFG_ERR_BAD_INDEX : CFG_ERR_BAD_VALUE);
     }
     case CFG_SET_LEAN_LIMIT:
@@ -103,6 +109,9 @@ static uint8_t config(rt_t *rt, const proto_config_t *c)
          * state; the sensor timeout counts from here. */
         ctl_reset(&rt->ctl);
         actuation_reset(&rt->act);
+        /* A previous run may have ended fallen: the estimate restarts from the
+         * inclinometer rather than carry a stale angle and bias into this one. */
+        est_reset(&rt->est);
         rt->fault = 0;
         rt->new_fault = 0;
         rt->stale = 0;
@@ -140,6 +149,7 @@ static void dispatch(rt_t *rt)
         rt->raw.incl = s->incl_raw;
         rt->raw.gyro = s->gyro_raw;
         rt->raw.enc = s->enc_raw;
+        rt->raw.fly_enc = s->flywheel_enc_raw;
         if ((s->flags & PROTO_SENSOR_X_REF_VALID) && finite_abs_le(s->x_ref, RT_POS_REF_MAX))
             rt->x_ref = s->x_ref;
         rt->fresh = 1;
@@ -200,25 +210,29 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
     if (!fresh) st |= PROTO_ST_STALE;
     if (!rt->have_sample) st |= PROTO_ST_NO_SENSOR;
 
-    ctl_meas_t m;
-    m.theta = rt_incl_rad(rt->raw.incl);
-    m.theta_dot = rt_gyro_rad_s(rt->raw.gyro);
-    m.theta_ref = rt->theta_ref;
+    float theta_incl = rt_incl_rad(rt->raw.incl);
     float x = rt_enc_m(rt->raw.enc);
-    uint8_t beyond = rt->have_sample && !(fabsf(m.theta) <= rt->lean_limit);
+    /* The supervisor judges the raw inclinometer, not the fused estimate it guards:
+     * a stuck or failing gyro must not be able to hide a fall. */
+    uint8_t beyond = rt->have_sample && !(fabsf(theta_incl) <= rt->lean_limit);
     if (beyond) st |= PROTO_ST_LEAN_LIMIT;
 
     if (rt->armed) {
         if (rt->stale >= RT_SENSOR_TIMEOUT_PERIODS)
             latch(rt, FAULT_SENSOR_TIMEOUT, rt->stale);
         else if (beyond)
-            latch(rt, FAULT_LEAN_LIMIT, (int32_t)(m.theta * 1e6f));
+            latch(rt, FAULT_LEAN_LIMIT, (int32_t)(theta_incl * 1e6f));
     }
 
     rt_out_t out = {0, 0};
     if (rt->armed && !rt->fault) {
-        float tau = ctl_step(&rt->ctl, &m);
-        act_result_t a = actuation_step(&rt->act, &rt->ctl, tau, x, rt->x_ref);
+        /* Only while driving: the filters then start from the first sample after
+         * ARM, so a run does not depend on how long the host waited before it. */
+        est_out_t e = est_step(&rt->est, theta_incl, rt_gyro_rad_s(rt->raw.gyro),
+                               rt->raw.fly_enc, rt->theta_ref);
+        float tau = ctl_step(&rt->ctl, &e.meas);
+        act_result_t a =
+            actuation_step(&rt->act, &rt->ctl, tau, e.wheel_speed, x, rt->x_ref);
         out.duty_lean = a.duty_lean;
         out.duty_drive = a.duty_drive;
         if (a.sat_lean) st |= PROTO_ST_SAT_LEAN;

@@ -18,6 +18,7 @@
 #include "control/controller.h"
 #include "protocol/protocol.h"
 #include "runtime/actuation.h"
+#include "runtime/estimator.h"
 
 #define RT_PERIOD_CYCLES 24000u        /* 1.5 ms at 16 MHz */
 #define RT_SENSOR_TIMEOUT_PERIODS 3u   /* fault on the 3rd period in a row without a sample */
@@ -31,6 +32,7 @@ typedef struct {
     int16_t incl; /* SCL3300 count */
     int16_t gyro; /* MPU-6050 count */
     int32_t enc;  /* drive encoder count */
+    uint16_t fly_enc; /* flywheel motor encoder count, wraps (runtime/estimator.h) */
 } rt_raw_t;
 
 typedef struct {
@@ -54,6 +56,7 @@ typedef struct {
     uint8_t tx[PROTO_MAX_FRAME];
     ctl_t ctl;
     act_t act;         /* τ→duty map and drive position loop */
+    est_t est;         /* measurement stage: lean fusion, flywheel speed, momentum loop */
     uint8_t available; /* bitmask of the controller ids ctl_init accepts */
     uint8_t reset_cause;
     uint8_t source;    /* proto_source_t */

@@ -187,6 +187,9 @@ static void test_arm_drives_with_correct_sign_and_echoes_seq(void **state)
     assert_int_equal(a.seq, r->seq);
     assert_int_equal(a.cycles, 1234);
     assert_true(a.duty_lean > 0); /* positive lean is brought back with positive duty */
+    /* The fused lean follows a jump of the inclinometer only at the crossover, so the
+     * opposite lean is checked from a fresh start: ARM re-primes the estimate. */
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
     send_sensor(r, -INCL_2DEG, 0, 0);
     a = period(r, 1234);
     assert_int_equal(a.seq, r->seq);
@@ -360,7 +363,7 @@ static void test_source_selection(void **state)
     /* Real source: SENSOR frames are ignored, the HAL sample is used. */
     assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
     send_sensor(r, -INCL_2DEG, 0, 0);
-    rt_raw_t raw = {INCL_2DEG, 0, 0};
+    rt_raw_t raw = {INCL_2DEG, 0, 0, 0};
     r->sink.n = 0;
     rt_out_t o = rt_step(&r->rt, &raw, 0);
     assert_true(o.duty_lean > 0);
@@ -477,6 +480,157 @@ static void test_x_ref_from_sensor_frame(void **state)
     assert_float_equal(r->rt.x_ref, 0.75f, 0.0);
 }
 
+
+/* ---- measurement stage (runtime/estimator.c) --------------------------------------- */
+#define DT CTL_DT_S
+#define DEG (RT_PI / 180.0f)
+
+/* A true lean swinging at 2 Hz, an inclinometer lagging 0.17 s with 0.3° bias, a gyro
+ * with 0.3°/s bias: the fused angle must beat the inclinometer by far, and the law's
+ * rate must lose the bias. */
+static void test_fusion_removes_lag_and_gyro_bias(void **state)
+{
+    (void)state;
+    est_t e;
+    est_init(&e);
+    float y = 0.0f, se_incl = 0.0f, se_fused = 0.0f, se_rate = 0.0f;
+    const float a_lag = 1.0f - expf(-DT / 0.17f), w = 2.0f * RT_PI * 2.0f;
+    int n = 0;
+    for (int k = 0; k < 20000; k++) { /* 30 s */
+        float t = (float)k * DT;
+        float th = 1.0f * DEG * sinf(w * t), thd = 1.0f * DEG * w * cosf(w * t);
+        y += a_lag * (th - y);
+        est_out_t o = est_step(&e, y + 0.3f * DEG, thd + 0.3f * DEG, 0, 0.0f);
+        if (t > 20.0f) {
+            float ei = y + 0.3f * DEG - th, ef = o.meas.theta - th, er = o.meas.theta_dot - thd;
+            se_incl += ei * ei;
+            se_fused += ef * ef;
+            se_rate += er * er;
+            n++;
+        }
+    }
+    float rms_incl = sqrtf(se_incl / n), rms_fused = sqrtf(se_fused / n);
+    /* Lag at 2 Hz ≈ 0.9° of error; fused: the bias and a crossover-sized residue. */
+    assert_true(rms_incl > 0.7f * DEG);
+    assert_true(rms_fused < 0.4f * DEG);
+    assert_true(sqrtf(se_rate / n) < 0.05f * DEG); /* bias learnt */
+}
+
+static void test_fusion_off_passes_raw(void **state)
+{
+    (void)state;
+    est_t e;
+    est_init(&e);
+    assert_int_equal(est_set_param(&e, RT_PARAM_FUSE_WC, 0.0f), 0);
+    est_out_t o = est_step(&e, 0.01f, 0.2f, 0, 0.0f);
+    o = est_step(&e, 0.03f, -0.1f, 0, 0.0f);
+    assert_true(o.meas.theta == 0.03f);
+    assert_true(o.meas.theta_dot == -0.1f);
+}
+
+/* Counts advancing at a constant speed through the 16-bit wrap, both directions. */
+static void test_wheel_speed_through_wrap(void **state)
+{
+    (void)state;
+    const float speeds[] = {30.0f, -55.0f, 0.7f};
+    for (unsigned s = 0; s < 3; s++) {
+        est_t e;
+        est_init(&e);
+        assert_int_equal(est_set_param(&e, RT_PARAM_MM_KP, 0.0f), 0);
+        assert_int_equal(est_set_param(&e, RT_PARAM_MM_KI, 0.0f), 0);
+        double phi = 60000.0 * RT_FLY_RAD_PER_COUNT; /* near the wrap */
+        est_out_t o = {{0}, 0};
+        float sum = 0.0f;
+        for (int k = 0; k < 1000; k++) {
+            uint16_t c = (uint16_t)(uint32_t)(int64_t)floor(phi / RT_FLY_RAD_PER_COUNT);
+            o = est_step(&e, 0.0f, 0.0f, c, 0.0f);
+            if (k >= 500) sum += o.wheel_speed;
+            phi += speeds[s] * DT;
+            assert_true(o.meas.theta_ref == 0.0f); /* momentum loop off */
+        }
+        /* Mean over 0.75 s: within one count over the window of the true speed. */
+        float tol = RT_FLY_RAD_PER_COUNT / (500 * DT) + 1e-3f * fabsf(speeds[s]);
+        assert_true(fabsf(sum / 500 - speeds[s]) < tol);
+        assert_true(fabsf(o.wheel_speed - speeds[s]) < 0.6f); /* one period, filtered */
+    }
+    est_t e;
+    est_init(&e);
+    assert_int_equal(est_set_param(&e, RT_PARAM_BEMF, 0.0f), 0);
+    est_step(&e, 0.0f, 0.0f, 100, 0.0f);
+    assert_true(est_step(&e, 0.0f, 0.0f, 200, 0.0f).wheel_speed == 0.0f);
+}
+
+/* A wheel spinning at +40 rad/s moves the setpoint negative (gravity then asks for a
+ * braking torque), growing with the integral up to the clamp; the sign flips with it. */
+static void test_momentum_loop_moves_setpoint(void **state)
+{
+    (void)state;
+    for (int sign = -1; sign <= 1; sign += 2) {
+        est_t e;
+        est_init(&e);
+        uint16_t c = 0;
+        float prev = 0.0f, ref = 0.0f;
+        int count_per_period = sign * 76; /* 76 counts / 1.5 ms ≈ 39.8 rad/s */
+        for (int k = 0; k < 40000; k++) {
+            ref = est_step(&e, 0.0f, 0.0f, c, 0.01f).meas.theta_ref;
+            c = (uint16_t)(c + count_per_period);
+            if (k > 100) assert_true(sign * (ref - 0.01f) <= sign * (prev - 0.01f) + 1e-7f);
+            prev = ref;
+        }
+        assert_true(fabsf(ref - (0.01f - sign * RT_MM_REF_MAX_DEFAULT)) < 1e-5f); /* clamped */
+    }
+    est_t e;
+    est_init(&e);
+    uint16_t c = 0;
+    for (int k = 0; k < 2000; k++, c = (uint16_t)(c + 76)) {
+        float r = est_step(&e, 0.0f, 0.0f, c, 0.0f).meas.theta_ref;
+        if (k == 1999) assert_true(r < -RT_MM_KP_DEFAULT * 35.0f); /* proportional part */
+    }
+}
+
+static void test_runtime_params_validated_and_reset_by_select(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_FUSE_WC, -1.0f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_FUSE_WC, NAN), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_BEMF, 0.5f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_LAST + 1, 0.0f), CFG_ERR_BAD_INDEX);
+    assert_true(r->rt.est.fuse_wc == RT_FUSE_WC_DEFAULT);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_MM_KP, 0.0f), CFG_OK);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_WHEEL_TF, 0.05f), CFG_OK);
+    assert_true(r->rt.est.mm_kp == 0.0f);
+    assert_int_equal(config(r, CFG_SELECT_CONTROLLER, CTL_RIBTC, 0.0f), CFG_OK);
+    assert_true(r->rt.est.mm_kp == RT_MM_KP_DEFAULT);
+    assert_true(r->rt.est.wheel_tf == RT_WHEEL_TF_DEFAULT);
+}
+
+/* Upright, wheel at ~40 rad/s: with the measured speed the duty carries the back-EMF
+ * term (0.01167·40·255 ≈ 119 counts more than the stall map gives). */
+static void test_duty_map_uses_measured_wheel_speed(void **state)
+{
+    (void)state;
+    int16_t duty[2];
+    for (int bemf = 0; bemf <= 1; bemf++) {
+        rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+        assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_MM_KP, 0.0f), CFG_OK);
+        assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_MM_KI, 0.0f), CFG_OK);
+        assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_BEMF, (float)bemf), CFG_OK);
+        assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+        proto_actuator_t a = {0};
+        for (int k = 0; k < 200; k++) {
+            proto_msg_t m = {.type = MSG_SENSOR};
+            m.u.sensor.seq = ++r->seq;
+            m.u.sensor.flywheel_enc_raw = (uint16_t)(k * 76);
+            send(r, &m);
+            a = period(r, 1000);
+        }
+        duty[bemf] = a.duty_lean;
+    }
+    int diff = duty[1] - duty[0];
+    assert_true(diff > 110 && diff < 128);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -500,6 +654,12 @@ int main(void)
         cmocka_unit_test(test_x_ref_from_sensor_frame),
         cmocka_unit_test(test_drive_loop_runs_towards_x_ref),
         cmocka_unit_test(test_quantise),
+        cmocka_unit_test(test_fusion_removes_lag_and_gyro_bias),
+        cmocka_unit_test(test_fusion_off_passes_raw),
+        cmocka_unit_test(test_wheel_speed_through_wrap),
+        cmocka_unit_test(test_momentum_loop_moves_setpoint),
+        cmocka_unit_test(test_runtime_params_validated_and_reset_by_select),
+        cmocka_unit_test(test_duty_map_uses_measured_wheel_speed),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -1,0 +1,79 @@
+/* Measurement stage shared by every control law (docs/firmware.md, "Measurement").
+ *
+ * Three jobs, run once per control period before ctl_step:
+ *  1. Lean fusion. The inclinometer is accurate at rest but lags (accelerometer-based
+ *     parts filter internally: tens to hundreds of ms); the gyro is fast but biased.
+ *     A complementary filter with a bias integrator (PI correction, the "Mahony" form)
+ *     integrates the bias-corrected gyro and pulls the angle towards the inclinometer
+ *     with crossover `fuse_wc`:
+ *        e = θ_incl − θ̂,  θ̂ += dt·(ω − b̂ + wc·e),  b̂ −= dt·ki·e
+ *     so the inclinometer's lag and noise are low-passed at wc and a constant gyro
+ *     bias leaves no angle error. The law gets θ̂ and ω − b̂.
+ *  2. Flywheel speed from the motor encoder: the wrapped 16-bit count difference per
+ *     period (0.52 rad/s per count at 8000 counts per flywheel rev and 1.5 ms) through
+ *     a first-order filter of time constant `wheel_tf`. Used by the duty map's
+ *     back-EMF term and by 3.
+ *  3. Momentum management. A lean offset (sensor bias, asymmetric mass) needs a
+ *     steady flywheel torque, i.e. a flywheel that accelerates without end. A slow PI
+ *     loop on the flywheel speed moves the lean setpoint the law tracks:
+ *        θ_ref = θ_ref_cfg − clamp(mm_kp·ω̂_F + mm_ki·∫ω̂_F dt, ±mm_ref_max)
+ *     (leaning to −θ makes gravity ask for τ_F < 0, which slows a positive wheel).
+ *
+ * Settings ride on CONFIG SET_PARAM with indices RT_PARAM_* (common to all laws);
+ * selecting a controller restores the defaults, ARM restarts the state.
+ */
+#ifndef RUNTIME_ESTIMATOR_H
+#define RUNTIME_ESTIMATOR_H
+
+#include <stdint.h>
+
+#include "control/controller.h"
+
+/* Flywheel motor encoder: 500 lines ×4 edges on the motor shaft, nominal gear 4. */
+#define RT_FLY_COUNTS_PER_MOTOR_REV 2000.0f
+#define RT_FLY_GEAR 4.0f
+#define RT_FLY_RAD_PER_COUNT (2.0f * 3.14159265358979f / (RT_FLY_COUNTS_PER_MOTOR_REV * RT_FLY_GEAR))
+
+/* CONFIG SET_PARAM indices the runtime handles itself (per-law indices are < 200). */
+#define RT_PARAM_FIRST 210u
+#define RT_PARAM_FUSE_WC 210u     /* rad/s, 0 = no fusion (raw inclinometer and gyro) */
+#define RT_PARAM_FUSE_KI 211u     /* 1/s², gyro bias integrator gain, ≥ 0 */
+#define RT_PARAM_WHEEL_TF 212u    /* s, flywheel speed filter, 0 = raw differences */
+#define RT_PARAM_MM_KP 213u       /* rad per rad/s, ≥ 0 (0 with mm_ki 0 = off) */
+#define RT_PARAM_MM_KI 214u       /* rad per rad, ≥ 0 */
+#define RT_PARAM_MM_REF_MAX 215u  /* rad, clamp of the setpoint shift, ≥ 0 */
+#define RT_PARAM_BEMF 216u        /* 1 = duty map uses the measured wheel speed, 0 = stall */
+#define RT_PARAM_LAST 216u
+
+#define RT_FUSE_WC_DEFAULT 1.0f      /* rad/s: crossover 0.16 Hz */
+#define RT_FUSE_KI_DEFAULT 0.25f     /* wc²/4: critically damped error dynamics */
+#define RT_WHEEL_TF_DEFAULT 0.01f    /* s */
+#define RT_MM_KP_DEFAULT 2.0e-4f     /* rad per rad/s: wheel-speed time constant ~2 s */
+#define RT_MM_KI_DEFAULT 2.0e-5f     /* rad per rad */
+#define RT_MM_REF_MAX_DEFAULT 0.035f /* rad (2°) */
+
+typedef struct {
+    /* settings */
+    float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max;
+    uint8_t bemf;
+    float wheel_alpha; /* from wheel_tf */
+    /* state */
+    float theta, bias, wheel, mm_int;
+    uint16_t enc_prev;
+    uint8_t primed;
+} est_t;
+
+typedef struct {
+    ctl_meas_t meas;   /* what the law gets */
+    float wheel_speed; /* rad/s, flywheel relative to the body, for the duty map */
+} est_out_t;
+
+void est_init(est_t *e);   /* default settings, state reset */
+void est_reset(est_t *e);  /* state only: primes again from the next sample */
+/* 0 on success, -1 unknown index, -2 bad value (left unchanged). */
+int est_set_param(est_t *e, uint8_t index, float value);
+/* One period: raw inclinometer angle (rad), raw gyro rate (rad/s), flywheel encoder
+ * count, configured lean setpoint (rad). */
+est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, float theta_ref);
+
+#endif
