@@ -49,6 +49,7 @@ def sensor_frame(
         _clip(readings.enc_raw, ENC_RANGE),
         0.0 if x_ref is None else float(x_ref),
         flags,
+        readings.flywheel_enc_raw,
     )
     return msg, encode(msg)
 
