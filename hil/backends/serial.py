@@ -16,7 +16,7 @@ from typing import ClassVar
 from hil.backends.base import Received, Rig, RigError
 from hil.criteria import Backend, Mode
 from hil.link import DEFAULT_BAUD, LinkError, SerialLink
-from hil.protocol import Hello
+from hil.protocol import Ack, Hello
 
 
 class RealtimeRig(Rig):
@@ -39,6 +39,7 @@ class RealtimeRig(Rig):
         self.hello_wait_s = hello_wait_s
         self.hello_timeout_s = hello_timeout_s
         self._link: SerialLink | None = None
+        self._backlog: list[Received] = []
 
     @abstractmethod
     def port_path(self) -> str:
@@ -87,9 +88,15 @@ class RealtimeRig(Rig):
             while (left := end - time.monotonic()) > 0:
                 link.wait_readable(left)
             link.pump()
-            return [Received(a.msg, a.t_ns * 1e-9) for a in link.receive()]
+            got = self._backlog + [Received(a.msg, a.t_ns * 1e-9) for a in link.receive()]
         except LinkError as e:
             raise self.explain(e) from e
+        # `Rig.request` returns at the ACK it waits for and drops the rest of the batch;
+        # a HELLO right behind the ACK of REQUEST_HELLO (same read) must survive for the
+        # next `wait`, so a batch ends at its first ACK.
+        cut = next((i for i, r in enumerate(got) if isinstance(r.msg, Ack)), len(got) - 1)
+        self._backlog = got[cut + 1 :]
+        return got[: cut + 1]
 
     def describe(self) -> dict[str, object]:
         d = super().describe()
