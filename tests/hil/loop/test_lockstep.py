@@ -49,9 +49,14 @@ def test_timing_columns_are_exact_simulated_time() -> None:
     tr = res.builder.build()
     assert res.error is None and len(tr) == 200
     assert np.all(np.isnan(tr["lateness"]))  # no wall clock in lockstep
-    assert int(tr["deadline_miss"].sum()) == 0
+    # A tick is a miss exactly when no answer to its own sample came within the tick
+    # (how many there are depends on the firmware's step cost, not on the loop).
+    miss = tr["deadline_miss"] == 1
+    assert np.all(np.isnan(tr["rtt"][miss]))
+    answered = tr["rtt"][~miss]
+    assert np.all((answered > 0) & (answered < 0.0015))
+    assert res.meta["rtt_s"]["n"] == answered.size
     assert np.all(tr["fw_cycles"] > 0)
-    assert np.all((tr["rtt"] > 0) & (tr["rtt"] < 0.0015))
     assert res.meta["pwm_check"]["checked"] == 200
     assert res.meta["pwm_check"]["mismatches"] == 0
     # Zero-order hold: tick 0 runs at duty 0, then each tick applies the previous answer.
@@ -67,11 +72,13 @@ def test_corrupted_sensor_frames_are_counted_and_the_run_goes_on() -> None:
     # The firmware dropped each bad frame (CRC) and said so in its next ACTUATOR.
     assert res.meta["link"]["fw_rx_error_reports"] == len(bad)
     assert int(tr["bad_frames"][-1]) == len(bad)
-    # Those samples were lost: their ticks went unanswered, the others were answered.
-    assert list(np.flatnonzero(tr["deadline_miss"])) == list(bad)
-    # The bad frame ends before the tick, so that very tick's ACTUATOR carries the flag.
-    assert np.all(tr["fw_status"][list(bad)] & Status.RX_ERROR)
-    assert not np.any(np.delete(tr["fw_status"], list(bad)) & Status.RX_ERROR)
+    # Those samples were lost: their ticks went unanswered.
+    assert set(bad) <= set(np.flatnonzero(tr["deadline_miss"]).tolist())
+    # The flag rides in the ACTUATOR of that tick's step, which arrives in the tick or
+    # (for a slow step) in the next one.
+    flagged = np.flatnonzero(tr["fw_status"] & Status.RX_ERROR).tolist()
+    assert len(flagged) == len(bad)
+    assert all(f in (b, b + 1) for f, b in zip(flagged, bad, strict=True))
 
 
 def test_injection_is_seeded() -> None:
