@@ -95,6 +95,8 @@ def run_lockstep(
     cycles: list[int] = []
     pwm_checked = pwm_mismatch = 0
     first_mismatch: dict[str, Any] | None = None
+    prev_pwm: tuple[int, int] | None = None
+    prev_last: Actuator | None = None
     clock = rig.has_firmware_clock
     dt = plant.params.dt
 
@@ -162,16 +164,23 @@ def run_lockstep(
             if clock and last is not None:
                 fw_cycles = last.cycles
                 cycles.append(last.cycles)
-            if io.pwm is not None and last is not None:
+            # PWM cross-check, one period late: the registers read at the end of the
+            # previous period must hold the duties of the last report received by then,
+            # or of the first one received now (its step wrote them before that end,
+            # its frame finished after).
+            first_now = next((r.msg for r in io.received if isinstance(r.msg, Actuator)), None)
+            if prev_pwm is not None and (prev_last is not None or first_now is not None):
                 pwm_checked += 1
-                if io.pwm != (last.duty_lean, last.duty_drive):
+                ok = {(a.duty_lean, a.duty_drive) for a in (prev_last, first_now) if a is not None}
+                if prev_pwm not in ok:
                     pwm_mismatch += 1
                     if first_mismatch is None:
                         first_mismatch = {
-                            "tick": k,
-                            "registers": list(io.pwm),
-                            "reported": [last.duty_lean, last.duty_drive],
+                            "tick": k - 1,
+                            "registers": list(prev_pwm),
+                            "reported": sorted(ok),
                         }
+            prev_pwm, prev_last = io.pwm, last if last is not None else prev_last
 
             duty_lean, duty_drive = hold.lean, hold.drive
             end = plant.step(duty_lean, duty_drive)

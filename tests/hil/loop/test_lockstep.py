@@ -57,7 +57,7 @@ def test_timing_columns_are_exact_simulated_time() -> None:
     assert np.all((answered > 0) & (answered < 0.0015))
     assert res.meta["rtt_s"]["n"] == answered.size
     assert np.all(tr["fw_cycles"] > 0)
-    assert res.meta["pwm_check"]["checked"] == 200
+    assert res.meta["pwm_check"]["checked"] == 199
     assert res.meta["pwm_check"]["mismatches"] == 0
     # Zero-order hold: tick 0 runs at duty 0, then each tick applies the previous answer.
     assert tr["duty_lean"][0] == 0.0 and np.any(tr["duty_lean"][1:] != 0.0)
