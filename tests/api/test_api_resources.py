@@ -104,7 +104,8 @@ def test_stored_scenario_and_campaign_definitions(svc: Service) -> None:
         "backend": "native",
     }
     r = svc.client.put("/campaign-definitions/mine", json=camp, headers=h)
-    assert r.status_code == 200, r.text and r.json()["summary"]["runs"] == 2
+    assert r.status_code == 200, r.text
+    assert r.json()["summary"]["runs"] == 2
     svc.add_rig()
     r = svc.client.post("/campaigns", json={"campaign": "mine"}, headers=h)
     assert r.status_code == 202 and r.json()["runs"] == 2
@@ -163,10 +164,7 @@ def test_artifacts_upload_download_and_traversal(svc: Service) -> None:
     for evil in ("..%2F..%2Fhil.sqlite3", "trace%2F..%2F..%2F..%2Fhil.sqlite3", "%2Fetc%2Fpasswd"):
         r = svc.client.get(f"/runs/{job['run_id']}/artifacts/{evil}", headers=svc.h("viewer"))
         assert r.status_code in (400, 404) and b"SQLite" not in r.content
-    cid = (
-        job["run_id"]
-        and svc.client.get(f"/runs/{job['run_id']}", headers=svc.h("viewer")).json()["campaign_id"]
-    )
+    cid = svc.client.get(f"/runs/{job['run_id']}", headers=svc.h("viewer")).json()["campaign_id"]
     r = svc.client.get(
         f"/campaigns/{cid}/report/..%2F..%2F..%2Fhil.sqlite3", headers=svc.h("viewer")
     )
