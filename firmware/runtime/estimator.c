@@ -8,6 +8,7 @@ static void update_alpha(est_t *e)
 {
     /* Exact first-order discretisation; expf runs on CONFIG only, never per period. */
     e->wheel_alpha = e->wheel_tf > 0.0f ? 1.0f - expf(-CTL_DT_S / e->wheel_tf) : 1.0f;
+    e->incl_alpha = e->incl_tau > 0.0f ? 1.0f - expf(-CTL_DT_S / e->incl_tau) : 1.0f;
 }
 
 void est_init(est_t *e)
@@ -18,6 +19,7 @@ void est_init(est_t *e)
     e->mm_kp = RT_MM_KP_DEFAULT;
     e->mm_ki = RT_MM_KI_DEFAULT;
     e->mm_ref_max = RT_MM_REF_MAX_DEFAULT;
+    e->incl_tau = RT_INCL_TAU_DEFAULT;
     e->bemf = 1;
     update_alpha(e);
     est_reset(e);
@@ -25,7 +27,7 @@ void est_init(est_t *e)
 
 void est_reset(est_t *e)
 {
-    e->theta = e->bias = e->wheel = e->mm_int = 0.0f;
+    e->theta = e->bias = e->incl_model = e->wheel = e->mm_int = 0.0f;
     e->enc_prev = 0;
     e->primed = 0;
 }
@@ -61,6 +63,11 @@ int est_set_param(est_t *e, uint8_t index, float v)
         if (v > 0.1745f) return -2;
         e->mm_ref_max = v;
         return 0;
+    case RT_PARAM_INCL_TAU:
+        if (v > 2.0f) return -2;
+        e->incl_tau = v;
+        update_alpha(e);
+        return 0;
     default: /* RT_PARAM_BEMF */
         if (v != 0.0f && v != 1.0f) return -2;
         e->bemf = (uint8_t)v;
@@ -73,12 +80,13 @@ est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, flo
     est_out_t o;
     if (!e->primed) {
         /* Start from the inclinometer: the robot is near rest when armed. */
-        e->theta = theta_incl;
+        e->theta = e->incl_model = theta_incl;
         e->enc_prev = fly_enc;
         e->primed = 1;
     }
     if (e->fuse_wc > 0.0f) {
-        float err = theta_incl - e->theta;
+        e->incl_model += e->incl_alpha * (e->theta - e->incl_model);
+        float err = theta_incl - e->incl_model;
         float rate = gyro - e->bias;
         e->theta += CTL_DT_S * (rate + e->fuse_wc * err);
         e->bias -= CTL_DT_S * e->fuse_ki * err;

@@ -5,10 +5,12 @@
  *     parts filter internally: tens to hundreds of ms); the gyro is fast but biased.
  *     A complementary filter with a bias integrator (PI correction, the "Mahony" form)
  *     integrates the bias-corrected gyro and pulls the angle towards the inclinometer
- *     with crossover `fuse_wc`:
- *        e = θ_incl − θ̂,  θ̂ += dt·(ω − b̂ + wc·e),  b̂ −= dt·ki·e
- *     so the inclinometer's lag and noise are low-passed at wc and a constant gyro
- *     bias leaves no angle error. The law gets θ̂ and ω − b̂.
+ *     with crossover `fuse_wc`. The inclinometer is compared with the estimate passed
+ *     through a model of the inclinometer's own lag (`incl_tau`, its output filter),
+ *     so a fast swing the inclinometer has not yet seen is not "corrected" away:
+ *        y += α(τ)·(θ̂ − y),  e = θ_incl − y,  θ̂ += dt·(ω − b̂ + wc·e),  b̂ −= dt·ki·e
+ *     The inclinometer's noise is low-passed at wc and a constant gyro bias leaves no
+ *     angle error. The law gets θ̂ and ω − b̂.
  *  2. Flywheel speed from the motor encoder: the wrapped 16-bit count difference per
  *     period (0.52 rad/s per count at 8000 counts per flywheel rev and 1.5 ms) through
  *     a first-order filter of time constant `wheel_tf`. Used by the duty map's
@@ -43,22 +45,24 @@
 #define RT_PARAM_MM_KI 214u       /* rad per rad, ≥ 0 */
 #define RT_PARAM_MM_REF_MAX 215u  /* rad, clamp of the setpoint shift, ≥ 0 */
 #define RT_PARAM_BEMF 216u        /* 1 = duty map uses the measured wheel speed, 0 = stall */
-#define RT_PARAM_LAST 216u
+#define RT_PARAM_INCL_TAU 217u    /* s, inclinometer lag the fusion models, 0 = none */
+#define RT_PARAM_LAST 217u
 
-#define RT_FUSE_WC_DEFAULT 1.0f      /* rad/s: crossover 0.16 Hz */
-#define RT_FUSE_KI_DEFAULT 0.25f     /* wc²/4: critically damped error dynamics */
+#define RT_FUSE_WC_DEFAULT 2.0f      /* rad/s: crossover 0.32 Hz */
+#define RT_FUSE_KI_DEFAULT 1.0f      /* wc²/4: critically damped error dynamics */
 #define RT_WHEEL_TF_DEFAULT 0.01f    /* s */
 #define RT_MM_KP_DEFAULT 2.0e-4f     /* rad per rad/s: wheel-speed time constant ~2 s */
 #define RT_MM_KI_DEFAULT 2.0e-5f     /* rad per rad */
 #define RT_MM_REF_MAX_DEFAULT 0.035f /* rad (2°) */
+#define RT_INCL_TAU_DEFAULT 0.17f    /* s: the inclinometer output filter, calibrated */
 
 typedef struct {
     /* settings */
-    float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max;
+    float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max, incl_tau;
     uint8_t bemf;
-    float wheel_alpha; /* from wheel_tf */
+    float wheel_alpha, incl_alpha; /* from wheel_tf, incl_tau */
     /* state */
-    float theta, bias, wheel, mm_int;
+    float theta, bias, incl_model, wheel, mm_int;
     uint16_t enc_prev;
     uint8_t primed;
 } est_t;
