@@ -4,11 +4,13 @@
 void pid_defaults(ctl_pid_t *p)
 {
     /* Tuned on J_b θ̈ = MGL θ − η_g τ_F (J_b 1.49, MGL 43.4, η_g 0.8): η_g·kp − MGL
-     * = 36.6 N·m/rad gives ω_n ≈ 5 rad/s, kd for ζ ≈ 0.7; ki well inside the Routh
-     * bound η_g·ki < η_g·kd·(η_g·kp − MGL)/J_b ≈ 250. */
-    p->kp = 100.0f;
+     * = 76.6 N·m/rad gives ω_n ≈ 7.2 rad/s, kd for ζ ≈ 0.67; ki well inside the Routh
+     * bound η_g·ki < η_g·kd·(η_g·kp − MGL)/J_b ≈ 740. Stiffer than ω_n 5 because on
+     * rig-like sensors the slower loop's recovery spun the flywheel to its no-load
+     * speed (bench/closed_loop.py, docs/controllers.md "Tuning"). */
+    p->kp = 150.0f;
     p->ki = 40.0f;
-    p->kd = 13.0f;
+    p->kd = 18.0f;
     p->i_limit = 1.0f;
     p->integ = 0.0f;
 }
