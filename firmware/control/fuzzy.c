@@ -28,12 +28,12 @@ static void fuzzy_build(ctl_fuzzy_t *f)
 
 void fuzzy_defaults(ctl_fuzzy_t *f)
 {
-    /* Same small-signal PD as the PID baseline; outer rules give ±kp·a/γ ≈ 5.9 N·m,
-     * so the law saturates smoothly near τ_max. */
+    /* Same small-signal PD as the PID baseline; outer rules give ±kp·a/γ ≈ 8.8 N·m,
+     * beyond τ_max: the law's own clamp saturates it. */
     f->a_th = 0.05f;
     f->a_dth = 0.5f;
-    f->kp = 100.0f;
-    f->kd = 13.0f;
+    f->kp = 150.0f;
+    f->kd = 18.0f;
     fuzzy_build(f);
 }
 
@@ -81,10 +81,10 @@ void tsfuzzy_defaults(ctl_tsfuzzy_t *f)
     /* Gain scheduling: stiffer and more damped rules for large |e| and |θ̇|. */
     f->a_th = 0.05f;
     f->a_dth = 0.5f;
-    f->p[0] = f->p[2] = 130.0f;
-    f->p[1] = 100.0f;
-    f->d[0] = f->d[2] = 15.0f;
-    f->d[1] = 13.0f;
+    f->p[0] = f->p[2] = 195.0f;
+    f->p[1] = 150.0f;
+    f->d[0] = f->d[2] = 21.0f;
+    f->d[1] = 18.0f;
 }
 
 int tsfuzzy_set_param(ctl_tsfuzzy_t *f, uint8_t index, float v)
