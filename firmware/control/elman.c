@@ -32,8 +32,8 @@ static void elman_build(ctl_elman_t *n)
 
 void elman_defaults(ctl_elman_t *n)
 {
-    n->kp = 100.0f;
-    n->kd = 13.0f;
+    n->kp = 150.0f;
+    n->kd = 18.0f;
     n->th_s = 0.05f;
     n->dth_s = 0.5f;
     n->ctx = 0.25f;
