@@ -20,7 +20,7 @@ void est_init(est_t *e)
     e->mm_ki = RT_MM_KI_DEFAULT;
     e->mm_ref_max = RT_MM_REF_MAX_DEFAULT;
     e->incl_tau = RT_INCL_TAU_DEFAULT;
-    e->bemf = 1;
+    e->bemf = RT_BEMF_DEFAULT;
     update_alpha(e);
     est_reset(e);
 }
@@ -69,8 +69,8 @@ int est_set_param(est_t *e, uint8_t index, float v)
         update_alpha(e);
         return 0;
     default: /* RT_PARAM_BEMF */
-        if (v != 0.0f && v != 1.0f) return -2;
-        e->bemf = (uint8_t)v;
+        if (v > 1.0f) return -2;
+        e->bemf = v;
         return 0;
     }
 }
@@ -103,7 +103,7 @@ est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, flo
     e->enc_prev = fly_enc;
     float w_raw = (float)d * (RT_FLY_RAD_PER_COUNT / CTL_DT_S);
     e->wheel += e->wheel_alpha * (w_raw - e->wheel);
-    o.wheel_speed = e->bemf ? e->wheel : 0.0f;
+    o.wheel_speed = e->bemf * e->wheel;
 
     float shift = e->mm_kp * e->wheel + e->mm_ki * e->mm_int;
     float lim = e->mm_ref_max;

@@ -44,7 +44,7 @@
 #define RT_PARAM_MM_KP 213u       /* rad per rad/s, ≥ 0 (0 with mm_ki 0 = off) */
 #define RT_PARAM_MM_KI 214u       /* rad per rad, ≥ 0 */
 #define RT_PARAM_MM_REF_MAX 215u  /* rad, clamp of the setpoint shift, ≥ 0 */
-#define RT_PARAM_BEMF 216u        /* 1 = duty map uses the measured wheel speed, 0 = stall */
+#define RT_PARAM_BEMF 216u        /* 0..1: share of the measured wheel speed the duty map uses */
 #define RT_PARAM_INCL_TAU 217u    /* s, inclinometer lag the fusion models, 0 = none */
 #define RT_PARAM_LAST 217u
 
@@ -55,11 +55,14 @@
 #define RT_MM_KI_DEFAULT 2.0e-5f     /* rad per rad */
 #define RT_MM_REF_MAX_DEFAULT 0.035f /* rad (2°) */
 #define RT_INCL_TAU_DEFAULT 0.17f    /* s: the inclinometer output filter, calibrated */
+/* Full compensation: 0.7 fell on the nominal plant (too little torque at speed), while
+ * 1.0 turns into positive wheel-speed feedback when the real K_e is 20 % below the
+ * nominal one — an open robustness finding (docs/firmware.md). */
+#define RT_BEMF_DEFAULT 1.0f
 
 typedef struct {
     /* settings */
-    float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max, incl_tau;
-    uint8_t bemf;
+    float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max, incl_tau, bemf;
     float wheel_alpha, incl_alpha; /* from wheel_tf, incl_tau */
     /* state */
     float theta, bias, incl_model, wheel, mm_int;

@@ -594,7 +594,7 @@ static void test_runtime_params_validated_and_reset_by_select(void **state)
     rig_t *r = rig_new(PROTO_RESET_POWER_ON);
     assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_FUSE_WC, -1.0f), CFG_ERR_BAD_VALUE);
     assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_FUSE_WC, NAN), CFG_ERR_BAD_VALUE);
-    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_BEMF, 0.5f), CFG_ERR_BAD_VALUE);
+    assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_BEMF, 1.5f), CFG_ERR_BAD_VALUE);
     assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_LAST + 1, 0.0f), CFG_ERR_BAD_INDEX);
     assert_true(r->rt.est.fuse_wc == RT_FUSE_WC_DEFAULT);
     assert_int_equal(config(r, CFG_SET_PARAM, RT_PARAM_MM_KP, 0.0f), CFG_OK);
