@@ -1,21 +1,5 @@
-/* Fixed-point exp(-s) by table: exp(-s) = exp(-n)·exp(-f), f interpolated. */
+/* Table exp for float callers, and the pseudo-float helpers (fx.h). */
 #include "control/fx.h"
-
-int16_t fx_exp_neg_q24(uint32_t s)
-{
-    uint8_t n = (uint8_t)(s >> 24);
-    if (n >= 16) return 0;
-    uint8_t i = (uint8_t)(s >> 16);
-    uint8_t frac = (uint8_t)(s >> 8);
-    uint16_t lo = FX_READ_U16(&fx_exp_frac[i]);
-    uint16_t hi = FX_READ_U16(&fx_exp_frac[i + 1]);
-    /* Linear interpolation between table points; lo > hi always (decreasing). */
-    uint16_t ef = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * (uint16_t)frac + 128u) >> 8));
-    uint16_t en = FX_READ_U16(&fx_exp_whole[n]);
-    /* Q0.16 · Q0.16 = Q0.32 -> Q1.15 with rounding. */
-    uint32_t p = (uint32_t)ef * en;
-    return (int16_t)((p + (1ul << 16)) >> 17);
-}
 
 float fx_expf_neg(float x)
 {
@@ -23,4 +7,114 @@ float fx_expf_neg(float x)
     if (x >= 16.0f) return 0.0f;
     uint32_t s = (uint32_t)(x * 16777216.0f);
     return (float)fx_exp_neg_q24(s) * (1.0f / 32768.0f);
+}
+
+fx_pf_t fx_pf_from_float(float x)
+{
+    /* The float's own mantissa and exponent: value = (1.f)·2^(E-127) = m·2^(E-142). */
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    fx_pf_t r = {0, 0};
+    if (e == 0u || e == 255u) return r;
+    r.m = (uint16_t)(c.u >> 8) | 0x8000u;
+    r.e = (int16_t)e - 142;
+    return r;
+}
+
+fx_pf_t fx_pf_from_u32(uint32_t n)
+{
+    fx_pf_t r = {0, 0};
+    if (n == 0) return r;
+    int16_t e = 0;
+    /* byte steps first (moves), then at most 7 single-bit shifts */
+    if ((n >> 16) == 0) {
+        n <<= 16;
+        e -= 16;
+    }
+    if ((n >> 24) == 0) {
+        n <<= 8;
+        e -= 8;
+    }
+    while (!(n & 0x80000000ul)) {
+        n <<= 1;
+        e--;
+    }
+    r.m = (uint16_t)(n >> 16);
+    r.e = (int16_t)(e + 16);
+    return r;
+}
+
+fx_pf_t fx_pf_mul(fx_pf_t a, fx_pf_t b)
+{
+    fx_pf_t r = {0, 0};
+    if (a.m == 0 || b.m == 0) return r;
+    uint32_t p = fx_umul(a.m, b.m); /* [2^30, 2^32) */
+    if (p & 0x80000000ul) {
+        r.m = (uint16_t)(p >> 16);
+        r.e = (int16_t)(a.e + b.e + 16);
+    } else {
+        r.m = (uint16_t)((p << 1) >> 16);
+        r.e = (int16_t)(a.e + b.e + 15);
+    }
+    return r;
+}
+
+fx_pf_t fx_pf_add(fx_pf_t a, fx_pf_t b)
+{
+    if (b.m == 0) return a;
+    if (a.m == 0) return b;
+    if (a.e < b.e) {
+        fx_pf_t t = a;
+        a = b;
+        b = t;
+    }
+    int16_t d = (int16_t)(a.e - b.e);
+    if (d >= 16) return a;
+    uint16_t bm = b.m;
+    if (d >= 8) {
+        bm >>= 8;
+        d -= 8;
+    }
+    bm >>= (uint8_t)d;
+    uint32_t s = (uint32_t)a.m + bm;
+    if (s & 0x10000ul) {
+        a.m = (uint16_t)(s >> 1);
+        a.e++;
+    } else {
+        a.m = (uint16_t)s;
+    }
+    return a;
+}
+
+fx_pf_t fx_pf_recip(fx_pf_t a)
+{
+    /* 1/(m·2^e) = (2^30/m)·2^(-30-e), 2^30/m from the table with 7-bit interpolation */
+    uint8_t i = (uint8_t)((a.m - 32768u) >> 7);
+    uint8_t f = (uint8_t)(a.m & 0x7Fu);
+    uint16_t lo = FX_READ_U16(&fx_recip_tab[i]);
+    uint16_t hi = FX_READ_U16(&fx_recip_tab[i + 1]);
+    uint16_t rr = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * f + 64u) >> 7)); /* (2^14, 2^15] */
+    fx_pf_t r;
+    if (rr >= 32768u) {
+        r.m = 32768u;
+        r.e = (int16_t)(-30 - a.e);
+    } else {
+        r.m = (uint16_t)(rr << 1);
+        r.e = (int16_t)(-31 - a.e);
+    }
+    return r;
+}
+
+int32_t fx_pf_to_i32(fx_pf_t a, int16_t sh)
+{
+    int16_t e = (int16_t)(a.e + sh); /* value = m·2^e */
+    if (a.m == 0 || e < -17) return 0;
+    if (e >= 16) return INT32_MAX;
+    uint32_t v = a.m;
+    if (e >= 0) return (int32_t)(v << e);
+    uint8_t k = (uint8_t)(-e);
+    return (int32_t)((v + (1ul << (k - 1))) >> k);
 }

@@ -26,7 +26,59 @@ static inline int16_t fx_sat16(int32_t x)
     return x > 32767 ? 32767 : (x < -32768 ? -32768 : (int16_t)x);
 }
 
-static inline int32_t fx_mul(int16_t a, int16_t b) { return (int32_t)a * b; }
+/* int16 x int16 -> int32, exact. On the AVR four hardware multiplies inline (AVR201
+ * application note): ~21 cycles, where the libgcc call __mulhisi3 plus its register
+ * shuffling costs ~35. The host (and the C reference in the bench self-test) uses the
+ * plain C product; both are the exact product, so the results are bit-identical. */
+static inline int32_t fx_mul_c(int16_t a, int16_t b) { return (int32_t)a * b; }
+#ifdef __AVR__
+static inline int32_t fx_mul(int16_t a, int16_t b)
+{
+    int32_t r;
+    uint8_t z;
+    __asm__("clr   %1\n\t"
+            "muls  %B2, %B3\n\t" /* aH·bH, signed */
+            "movw  %C0, r0\n\t"
+            "mul   %A2, %A3\n\t" /* aL·bL, unsigned */
+            "movw  %A0, r0\n\t"
+            "mulsu %B2, %A3\n\t" /* aH·bL; C = sign of the partial product */
+            "sbc   %D0, %1\n\t"  /* sign-extend it into the top byte */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "mulsu %B3, %A2\n\t" /* bH·aL */
+            "sbc   %D0, %1\n\t"
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "clr   __zero_reg__"
+            : "=&r"(r), "=&r"(z)
+            : "a"(a), "a"(b));
+    return r;
+}
+#else
+static inline int32_t fx_mul(int16_t a, int16_t b) { return fx_mul_c(a, b); }
+#endif
+
+/* unsigned 16 x 16 -> 32 (avr-gcc inlines three MULs plus a short call) */
+static inline uint32_t fx_umul(uint16_t a, uint16_t b) { return (uint32_t)a * b; }
+
+/* High word of an int32: a byte move, no shift loop. */
+static inline int16_t fx_hi16(int32_t x) { return (int16_t)(x >> 16); }
+
+/* Saturating int16 add/subtract: one 16-bit operation and an overflow branch. */
+static inline int16_t fx_add_sat16(int16_t a, int16_t b)
+{
+    int16_t s;
+    if (__builtin_add_overflow(a, b, &s)) return a < 0 ? INT16_MIN : INT16_MAX;
+    return s;
+}
+static inline int16_t fx_sub_sat16(int16_t a, int16_t b)
+{
+    int16_t s;
+    if (__builtin_sub_overflow(a, b, &s)) return a < 0 ? INT16_MIN : INT16_MAX;
+    return s;
+}
 
 /* sat16(p >> n) for 8 <= n <= 16 without a 32-bit shift loop (avr-gcc shifts an
  * int32 one bit per iteration, ~7 cycles a bit): high word shifted left, low word
@@ -48,6 +100,10 @@ static inline int16_t fx_mulsh(int16_t a, int16_t b, uint8_t n) { return fx_shr_
 /* (a·b) >> 16 */
 static inline int16_t fx_mulhi(int16_t a, int16_t b) { return (int16_t)(fx_mul(a, b) >> 16); }
 
+/* Biased exponent of a float's bit pattern: a 16-bit shift by 7 of the high word
+ * (avr-gcc turns `u >> 23` on an int32 into a 23-iteration loop, ~115 cycles). */
+static inline uint8_t fx_f32_exp(uint32_t u) { return (uint8_t)((uint16_t)((uint16_t)(u >> 16) << 1) >> 8); }
+
 /* float -> int16 of x·scale, saturated; NaN maps to 0 so a bad sample cannot
  * reach the integer state (conversion of NaN to int is undefined in C). */
 static inline int16_t fx_from_float(float x, float scale)
@@ -58,7 +114,7 @@ static inline int16_t fx_from_float(float x, float scale)
         float f;
         uint32_t u;
     } c = {x * scale};
-    uint8_t e = (uint8_t)(c.u >> 23);
+    uint8_t e = fx_f32_exp(c.u);
     uint8_t neg = (uint8_t)(c.u >> 31);
     if (e >= 142u) { /* |v| >= 32768, inf or NaN */
         if (e == 255u && (c.u & 0x7FFFFFul)) return 0;
@@ -70,9 +126,77 @@ static inline int16_t fx_from_float(float x, float scale)
     return fx_sat16(t);
 }
 
+/* (a·b) >> 15 when it cannot overflow (|a| <= 32767 or |b| <= 32767 suffices). */
+static inline int16_t fx_mulsh15(int16_t a, int16_t b)
+{
+    int32_t p = fx_mul(a, b);
+    return (int16_t)(((uint16_t)(p >> 16) << 1) | ((uint16_t)p >> 15));
+}
+
+/* float -> int16 of x·2^sh, saturated, NaN -> 0: as fx_from_float, but the scaling is
+ * an exponent add (a few cycles) instead of a soft-float multiply (~160). */
+static inline int16_t fx_from_float_p2(float x, uint8_t sh)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    if (e == 0u) return 0; /* zero or denormal: |x·2^sh| < 0.5 for any sh used here */
+    if (e == 255u) return (c.u & 0x7FFFFFul) ? 0 : ((c.u >> 31) ? -32768 : 32767);
+    if ((uint16_t)e + sh >= 142u) return (c.u >> 31) ? -32768 : 32767;
+    c.u += (uint32_t)sh << 23;
+    return fx_from_float(c.f, 1.0f);
+}
+
+/* int32 -> float of v·2^-sh: int -> float conversion, then an exponent subtract. */
+static inline float fx_to_float_p2(int32_t v, uint8_t sh)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {(float)v};
+    if (v != 0) c.u -= (uint32_t)sh << 23; /* |v| >= 1, so no underflow for sh < 100 */
+    return c.f;
+}
+
 /* exp(-s) for s >= 0 given in Q8.24 (uint32); result in Q1.15, 0..32767.
- * s >= 16 returns 0 (exp(-16) = 1.1e-7 is below one LSB). Error <= 1 LSB + 2e-6. */
-int16_t fx_exp_neg_q24(uint32_t s);
+ * s >= 16 returns 0 (exp(-16) = 1.1e-7 is below one LSB). Error <= 1 LSB + 2e-6.
+ * Inline: it runs 8 times per RIBTC step and 6 per fuzzy step. */
+static inline int16_t fx_exp_neg_q24(uint32_t s)
+{
+    uint8_t n = (uint8_t)(s >> 24);
+    if (n >= 16) return 0;
+    uint8_t i = (uint8_t)(s >> 16);
+    uint8_t frac = (uint8_t)(s >> 8);
+    uint16_t lo = FX_READ_U16(&fx_exp_frac[i]);
+    uint16_t hi = FX_READ_U16(&fx_exp_frac[i + 1]);
+    /* Linear interpolation between table points; lo > hi always (decreasing). */
+    uint16_t ef = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * (uint16_t)frac + 128u) >> 8));
+    uint16_t en = FX_READ_U16(&fx_exp_whole[n]);
+    /* Q0.16 · Q0.16 = Q0.32 -> Q1.15 with rounding. */
+    uint32_t p = fx_umul(ef, en);
+    return (int16_t)((uint16_t)((p + (1ul << 16)) >> 16) >> 1);
+}
+
+/* ---- pseudo-float: value = m·2^e, m in [2^15, 2^16) (or m = 0 for zero) ----------
+ * Used for the few scalars per step whose range is too wide for a fixed format (the
+ * learning rates): a 16-bit mantissa, exact 16x16 products, a table reciprocal,
+ * no soft-float. Magnitudes only; callers keep the sign. */
+typedef struct {
+    uint16_t m;
+    int16_t e;
+} fx_pf_t;
+
+extern const uint16_t fx_recip_tab[257]; /* 2^30/(32768 + 128 i), flash on AVR */
+
+fx_pf_t fx_pf_from_float(float x); /* |x|; zero, denormals -> 0; inf/NaN -> 0 */
+fx_pf_t fx_pf_from_u32(uint32_t n);
+fx_pf_t fx_pf_mul(fx_pf_t a, fx_pf_t b);
+fx_pf_t fx_pf_add(fx_pf_t a, fx_pf_t b);
+fx_pf_t fx_pf_recip(fx_pf_t a); /* a.m must be nonzero; relative error <= 2^-14 */
+/* round(a·2^sh) as int32 for a result < 2^31 (saturated above), sh may be negative */
+int32_t fx_pf_to_i32(fx_pf_t a, int16_t sh);
 
 /* exp(-x) for float x >= 0 through the same table (x < 0 is treated as 0). */
 float fx_expf_neg(float x);

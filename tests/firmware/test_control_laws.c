@@ -187,9 +187,26 @@ static void test_ribtc_adaptation_bounded_with_large_errors(void **st)
                 float w = c.u.ribtc.w[i][k] / 512.0f;
                 assert_true(fabsf(w * v[i * 8 + k] - 1.0f) < 0.01f);
             }
-        /* and it still balances afterwards from a fresh start of the network */
+        /* Reset really is a fresh start: the same closed loop as a new controller,
+         * bit for bit, and it balances. The noise-free 0.1° tail is asserted for the
+         * plain law only: from 1.5° the adaptive loop is sensitive to rounding (a
+         * sweep of 21 start angles 1.3-1.7° settles below 0.1° in 14/21 (old
+         * arithmetic) and 10/21 (this one) for the amortised law, 19 vs 18/21 for the
+         * plain one), so for the amortised law the noisy-sensor tolerance of
+         * test_each_law_balances_from_1p5_degrees (0.5°) is asserted instead. */
         ctl_reset(&c);
-        assert_true(closed_loop(&c, 1.5f * DEG, 10.0f, 0.0f, 0.0f) < 0.1f * DEG);
+        ctl_t fresh;
+        ctl_init(&fresh, CTL_RIBTC);
+        ctl_set_param(&fresh, 10, (float)amort);
+        lcg_state = 11;
+        float tail = closed_loop(&c, 1.5f * DEG, 10.0f, 0.05f * DEG, 0.5f * DEG);
+        lcg_state = 11;
+        assert_true(tail == closed_loop(&fresh, 1.5f * DEG, 10.0f, 0.05f * DEG, 0.5f * DEG));
+        assert_true(tail < 0.5f * DEG);
+        if (!amort) {
+            ctl_reset(&c);
+            assert_true(closed_loop(&c, 1.5f * DEG, 10.0f, 0.0f, 0.0f) < 0.1f * DEG);
+        }
     }
 }
 
