@@ -35,7 +35,7 @@ def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
         if len(parts) != 2:
             continue
         name, value = parts[0], int(parts[1])
-        if name == "sizeof_ctl":
+        if name in ("sizeof_ctl", "fx_mul_mismatch"):
             meta[name] = value
         elif name == "overhead":
             meta[name] = value * COUNT_CYCLES
@@ -74,10 +74,11 @@ def main() -> int:
             {
                 "sizeof_ctl_t_bytes": meta.get("sizeof_ctl"),
                 "timer_read_overhead": meta.get("overhead"),
+                "fx_mul_asm_vs_c_mismatches": meta.get("fx_mul_mismatch"),
             }
         )
     )
-    return 0
+    return 0 if meta.get("fx_mul_mismatch") == 0 else 1
 
 
 if __name__ == "__main__":

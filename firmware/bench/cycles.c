@@ -12,6 +12,7 @@
 #include <stdint.h>
 
 #include "control/controller.h"
+#include "control/fx.h"
 #include <avr/avr_mcu_section.h> /* simavr, via -idirafter */
 
 AVR_MCU(F_CPU, "atmega2560");
@@ -94,6 +95,25 @@ int main(void)
         uint16_t t1 = TCNT1;
         put_s("overhead ");
         put_u((uint16_t)(t1 - t0)); /* counts of 8 cycles */
+        put_c('\r');
+    }
+    {
+        /* The inline-asm fx_mul against the plain C product on the chip itself:
+         * edge values and 20 000 seeded random pairs; the count must be 0. */
+        static const int16_t edge[] = {0, 1, -1, 2, -2, 127, 128, -128, -129, 255, 256,
+                                       -256, 32767, -32767, -32768, 12345, -12345};
+        uint16_t bad = 0;
+        for (uint8_t i = 0; i < sizeof edge / sizeof edge[0]; ++i)
+            for (uint8_t j = 0; j < sizeof edge / sizeof edge[0]; ++j)
+                bad += fx_mul(edge[i], edge[j]) != fx_mul_c(edge[i], edge[j]);
+        uint32_t s = 777u;
+        for (uint16_t n = 0; n < 20000u; ++n) {
+            s = s * 1664525u + 1013904223u;
+            int16_t a = (int16_t)(s >> 16), b = (int16_t)s;
+            bad += fx_mul(a, b) != fx_mul_c(a, b);
+        }
+        put_s("fx_mul_mismatch ");
+        put_u(bad);
         put_c('\r');
     }
     put_s("sizeof_ctl ");
