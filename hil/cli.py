@@ -113,6 +113,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The built-in balance scenario, RIBTC firmware ELF on the virtual Mega, lockstep."""
+    if not args.single:  # the service's demo (api/demo.py): the paper campaign over REST
+        from api.demo import run_demo
+
+        return run_demo(args)
     from hil.runner import run_scenario
 
     print("hil demo: built-in 'balance' scenario (RIBTC, 1.5 deg, 20 s), firmware ELF on")
@@ -155,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run the main job on its embedded defaults")
     demo.add_argument("--out", default="runs", help="directory for the run (default: runs)")
+    demo.add_argument(
+        "--single",
+        action="store_true",
+        help="one lockstep balance run instead of the paper campaign over REST",
+    )
+    demo.add_argument(
+        "--keep-serving", action="store_true", help="leave the demo service up (Ctrl-C to stop)"
+    )
     demo.set_defaults(func=_cmd_demo)
     _add_run_cli(sub)
     from hil.firmware import add_cli as add_firmware_cli
