@@ -225,9 +225,11 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
     }
 
     rt_out_t out = {0, 0};
-    if (rt->armed && !rt->fault) {
-        /* Only while driving: the filters then start from the first sample after
-         * ARM, so a run does not depend on how long the host waited before it. */
+    if (rt->armed && !rt->fault && rt->have_sample) {
+        /* Only while driving, and only once a sample exists: the filters then start
+         * from a real reading (arming before the first SENSOR frame must not prime
+         * the lean estimate from zeros), and a run does not depend on how long the
+         * host waited before it. */
         est_out_t e = est_step(&rt->est, theta_incl, rt_gyro_rad_s(rt->raw.gyro),
                                rt->raw.fly_enc, rt->theta_ref);
         float tau = ctl_step(&rt->ctl, &e.meas);

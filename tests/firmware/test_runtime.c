@@ -197,6 +197,29 @@ static void test_arm_drives_with_correct_sign_and_echoes_seq(void **state)
     assert_false(a.status & PROTO_ST_STALE);
 }
 
+/* Arming before the first SENSOR frame: the periods without a sample drive nothing,
+ * and the lean estimate primes from the first real reading, not from zeros (which
+ * would leave the fused lean crawling towards the truth at the crossover rate). */
+static void test_arm_before_first_sample_primes_from_the_sample(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    proto_actuator_t a = period(r, 100);
+    assert_int_equal(a.duty_lean, 0);
+    assert_true(a.status & PROTO_ST_NO_SENSOR);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    a = period(r, 100);
+    /* A first-period duty as large as with a fresh ARM on the same sample. */
+    int16_t armed_late = a.duty_lean;
+    r = rig_new(PROTO_RESET_POWER_ON);
+    send_sensor(r, INCL_2DEG, 0, 0);
+    assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
+    a = period(r, 100);
+    assert_true(armed_late > 0);
+    assert_int_equal(armed_late, a.duty_lean);
+}
+
 static void test_sequence_echo_uses_latest_sample(void **state)
 {
     (void)state;
@@ -639,6 +662,7 @@ int main(void)
         cmocka_unit_test(test_hello_on_request),
         cmocka_unit_test(test_disarmed_at_boot_duty_zero),
         cmocka_unit_test(test_arm_drives_with_correct_sign_and_echoes_seq),
+        cmocka_unit_test(test_arm_before_first_sample_primes_from_the_sample),
         cmocka_unit_test(test_sequence_echo_uses_latest_sample),
         cmocka_unit_test(test_sensor_timeout_faults_within_3_periods_and_latches),
         cmocka_unit_test(test_arm_without_any_sensor_times_out),
