@@ -74,11 +74,12 @@ def test_corrupted_sensor_frames_are_counted_and_the_run_goes_on() -> None:
     assert int(tr["bad_frames"][-1]) == len(bad)
     # Those samples were lost: their ticks went unanswered.
     assert set(bad) <= set(np.flatnonzero(tr["deadline_miss"]).tolist())
-    # The flag rides in the ACTUATOR of that tick's step, which arrives in the tick or
-    # (for a slow step) in the next one.
-    flagged = np.flatnonzero(tr["fw_status"] & Status.RX_ERROR).tolist()
-    assert len(flagged) == len(bad)
-    assert all(f in (b, b + 1) for f, b in zip(flagged, bad, strict=True))
+    # RX_ERROR means "frames dropped since the previous ACTUATOR": it rides in the
+    # ACTUATOR of that tick's step, which arrives in the tick or (for a slow step) in
+    # the next one — so two adjacent bad frames may share one flag.
+    flagged = set(np.flatnonzero(tr["fw_status"] & Status.RX_ERROR).tolist())
+    assert all(flagged & {b, b + 1} for b in bad)
+    assert flagged <= {k for b in bad for k in (b, b + 1)}
 
 
 def test_injection_is_seeded() -> None:
