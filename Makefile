@@ -6,7 +6,8 @@ SUDO  := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
 
 # Debian packages the project needs (installed only when missing).
 APT_PKGS := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev \
-            mosquitto avrdude arduino-core-avr libcmocka-dev pkg-config
+            mosquitto avrdude arduino-core-avr libcmocka-dev pkg-config \
+            chromium chromium-driver
 
 .PHONY: all deps venv firmware test test-c test-py lint demo bench clean
 
