@@ -37,6 +37,7 @@ from hil.loop.common import (
     sensor_frame,
     timing_summary,
 )
+from hil.mqtt.ring import active as telemetry_ring
 from hil.protocol import Ack, Actuator, Fault, FaultCode, Hello
 from hil.trace import TraceBuilder
 from hil.virtual_mega import F_CPU_HZ
@@ -99,6 +100,9 @@ def run_lockstep(
     prev_last: Actuator | None = None
     clock = rig.has_firmware_clock
     dt = plant.params.dt
+    tele = telemetry_ring()  # live view for the agent's publisher process (hil.mqtt.ring)
+    if tele is not None:
+        tele.set_period(dt)
 
     # The rig decodes with its own decoder; the link counters read it.
     link.decoder = getattr(rig, "decoder", link.decoder)
@@ -185,25 +189,24 @@ def run_lockstep(
             duty_lean, duty_drive = hold.lean, hold.drive
             end = plant.step(duty_lean, duty_drive)
             hold.advance()
-            builder.append_row(
-                row(
-                    TickRecord(
-                        start=start,
-                        end=end,
-                        seq=seq,
-                        readings=rd,
-                        theta_ref=tr,
-                        x_ref=xr,
-                        duty_lean=duty_lean,
-                        duty_drive=duty_drive,
-                        fw_cycles=fw_cycles,
-                        fw_status=last.status if last is not None else 0,
-                        rtt=rtt,
-                        deadline_miss=answer is None,
-                        bad_frames=link.total,
-                    )
-                )
+            rec = TickRecord(
+                start=start,
+                end=end,
+                seq=seq,
+                readings=rd,
+                theta_ref=tr,
+                x_ref=xr,
+                duty_lean=duty_lean,
+                duty_drive=duty_drive,
+                fw_cycles=fw_cycles,
+                fw_status=last.status if last is not None else 0,
+                rtt=rtt,
+                deadline_miss=answer is None,
+                bad_frames=link.total,
             )
+            builder.append_row(row(rec))
+            if tele is not None:
+                tele.offer(k, rec)
             if progress is not None and (k + 1) % progress_every == 0:
                 progress(k + 1, ticks)
             if stop_on_fall and end.fallen:

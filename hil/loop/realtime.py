@@ -50,6 +50,7 @@ from hil.loop.common import (
     sensor_frame,
     timing_summary,
 )
+from hil.mqtt.ring import active as telemetry_ring
 from hil.protocol import Ack, Actuator, Config, ConfigOp, Fault, Status, encode
 from hil.rt import RealtimeSettings, TickScheduler, realtime_context
 from hil.trace import Trace, TraceBuilder
@@ -190,6 +191,9 @@ def run_realtime(
     t_run0 = 0
     skipped0 = stalls0 = 0
     run_wall_s = 0.0
+    tele = telemetry_ring()  # live view for the agent's publisher process (hil.mqtt.ring)
+    if tele is not None:
+        tele.set_period(dt)
 
     def note_fault(t: float, m: Fault) -> None:
         faults.append({"t": t, "code": m.code, "detail": m.detail})
@@ -315,6 +319,8 @@ def run_realtime(
                 if pending is not None:
                     pending.deadline_miss = not pending_answered
                     builder.append_row(row(pending))
+                    if tele is not None:
+                        tele.offer(k, pending)
                 end = plant.step(hold.lean, hold.drive)
                 late = tick.lateness_s
                 for b in LATE_BINS_S:

@@ -66,7 +66,8 @@ class WakePayload(_Payload):
     run_id: str | None = None
 
 
-RunState = Literal["queued", "assigned", "running", "finished", "failed", "cancelled", "lost"]
+# The service's run states (api.schemas.RunState), one event per change of state.
+RunState = Literal["queued", "running", "passed", "failed", "error", "aborted", "interrupted"]
 
 
 class TelemetryStats(BaseModel):
@@ -85,6 +86,8 @@ class RunStatusPayload(_Payload):
     run_id: str
     state: RunState
     rig: str | None = None
+    attempt: int | None = Field(None, ge=1)
+    campaign_id: str | None = None
     detail: str | None = Field(None, max_length=2000)
     verdict: Literal["pass", "fail", "error"] | None = None
     telemetry: TelemetryStats | None = None

@@ -83,7 +83,7 @@ def _examples() -> list:
     return [
         PresencePayload(rig="rig-1", state="busy", run_id="run-9", pid=42),
         WakePayload(rig="rig-1", run_id="run-9"),
-        RunStatusPayload(run_id="run-9", state="finished", verdict="pass", telemetry=stats),
+        RunStatusPayload(run_id="run-9", state="passed", verdict="pass", telemetry=stats),
         TelemetryBatch(
             run_id="run-9", seq=0, every=13, samples=[sample_from_tuple(ROW)], stats=stats
         ),
