@@ -23,54 +23,110 @@ log = logging.getLogger(__name__)
 
 
 class MqttBus:
-    """A long-lived publishing connection for the service.
+    """A long-lived publishing connection for the service, reconnecting on demand.
 
     ``async with MqttBus(settings) as bus: await bus.publish(WakePayload(rig="rig-1"))``
     — topic, QoS and retention come from the payload type (``topics.POLICY``).
+
+    A lost connection is dropped at the failing publish (which raises) and made again
+    by the next publish, at most once per backoff delay (0.2 s doubling to 5 s), so a
+    broker that is down costs each publish one quick refusal, never a wait. The broker
+    being away at ``__aenter__`` is not an error either: the first publish connects.
     """
 
-    def __init__(self, settings: MqttSettings, role: str = "service") -> None:
+    def __init__(
+        self,
+        settings: MqttSettings,
+        role: str = "service",
+        *,
+        backoff: tuple[float, float] = (0.2, 5.0),
+    ) -> None:
         self.settings = settings
         self.role = role
+        self.backoff = backoff
+        self.reconnects = 0
         self._client: aiomqtt.Client | None = None
         self._stack: contextlib.AsyncExitStack | None = None
+        self._delay = backoff[0]
+        self._next_try = 0.0
+        self._lock = asyncio.Lock()
+        self._connected_once = False
 
     @property
     def enabled(self) -> bool:
         return self.settings.enabled
 
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
     async def __aenter__(self) -> MqttBus:
         if self.enabled:
-            stack = contextlib.AsyncExitStack()
-            self._client = await stack.enter_async_context(make_client(self.settings, self.role))
-            self._stack = stack
+            try:
+                await self._ensure()
+            except aiomqtt.MqttError as e:
+                log.warning("bus: broker %s not reachable (%s)", self.settings.redacted_url(), e)
         return self
 
     async def __aexit__(self, *exc: object) -> None:
+        await self._drop()
+
+    async def _ensure(self) -> aiomqtt.Client:
+        async with self._lock:
+            if self._client is not None:
+                return self._client
+            now = asyncio.get_running_loop().time()
+            if now < self._next_try:
+                raise aiomqtt.MqttError("broker unreachable; next try after backoff")
+            stack = contextlib.AsyncExitStack()
+            try:
+                client = await stack.enter_async_context(make_client(self.settings, self.role))
+            except aiomqtt.MqttError:
+                await stack.aclose()
+                self._next_try = now + self._delay
+                self._delay = min(self._delay * 2, self.backoff[1])
+                raise
+            if self._connected_once:
+                self.reconnects += 1
+            self._connected_once = True
+            self._delay = self.backoff[0]
+            self._client, self._stack = client, stack
+            return client
+
+    async def _drop(self) -> None:
         stack, self._stack, self._client = self._stack, None, None
         if stack is not None:
-            await stack.aclose()
+            with contextlib.suppress(aiomqtt.MqttError, OSError):
+                await stack.aclose()
 
     async def publish(self, payload: Payload) -> bool:
         """Publish on the payload's own topic; False when disabled.
 
-        Raises ``aiomqtt.MqttError`` when the broker connection is gone (the state of
+        Raises ``aiomqtt.MqttError`` when the broker cannot be reached (the state of
         record is the database, so the caller may log and carry on).
         """
-        if self._client is None:
+        if not self.enabled:
             return False
         topic = topic_for(payload)
         policy = topics.parse(topic).policy
-        await self._client.publish(topic, payload.to_json(), qos=policy.qos, retain=policy.retain)
+        await self._send(topic, payload.to_json(), policy.qos, policy.retain)
         return True
 
     async def clear_retained(self, topic: str) -> bool:
         """Remove a retained message (e.g. a finished campaign's progress)."""
         topics.parse(topic)
-        if self._client is None:
+        if not self.enabled:
             return False
-        await self._client.publish(topic, b"", qos=1, retain=True)
+        await self._send(topic, b"", 1, True)
         return True
+
+    async def _send(self, topic: str, data: bytes, qos: int, retain: bool) -> None:
+        client = await self._ensure()
+        try:
+            await client.publish(topic, data, qos=qos, retain=retain)
+        except aiomqtt.MqttError:
+            await self._drop()
+            raise
 
 
 async def watch(
