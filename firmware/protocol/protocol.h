@@ -131,6 +131,7 @@ typedef struct {
     int16_t duty_drive; /* drive: signed compare value written, −255..255 */
     uint16_t status;    /* PROTO_ST_* */
     uint32_t cycles;    /* CPU cycles of the control step */
+    float tau;          /* the law's flywheel torque command after its clamp, N·m */
 } proto_actuator_t;
 
 typedef struct {

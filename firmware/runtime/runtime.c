@@ -57,7 +57,7 @@ void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
     rt->io = *io;
     rt->reset_cause = reset_cause;
     rt->source = PROTO_SOURCE_HIL;
-    rt->lean_limit = RT_LEAN_LIMIT_DEFAULT;
+    set_lean_limit(rt, RT_LEAN_LIMIT_DEFAULT);
     proto_decoder_init(&rt->dec);
     /* The laws that ctl_init accepts are the ones HELLO lists and CONFIG can select;
      * the control room marks the others by leaving c->id at CTL_COUNT. */
@@ -73,6 +73,14 @@ void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
 }
 
 static int finite_abs_le(float v, float max) { return isfinite(v) && fabsf(v) <= max; }
+
+static void set_lean_limit(rt_t *rt, float limit)
+{
+    rt->lean_limit = limit;
+    /* The supervisor compares counts: |raw·π/32768| <= limit  <=>  |raw| <= limit/LSB
+     * (floor; the limit is at most π/2 = 16 384 counts). */
+    rt->lean_limit_counts = (int16_t)(limit * (1.0f / RT_INCL_RAD_PER_LSB));
+}
 
 static uint8_t config(rt_t *rt, const proto_config_t *c)
 {
@@ -94,7 +102,7 @@ static uint8_t config(rt_t *rt, const proto_config_t *c)
     }
     case CFG_SET_LEAN_LIMIT:
         if (!(c->value > 0.0f && c->value <= RT_LEAN_LIMIT_MAX)) return CFG_ERR_BAD_VALUE;
-        rt->lean_limit = c->value;
+        set_lean_limit(rt, c->value);
         return CFG_OK;
     case CFG_SET_LEAN_REF:
         if (!finite_abs_le(c->value, RT_LEAN_REF_MAX)) return CFG_ERR_BAD_VALUE;
@@ -210,21 +218,22 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
     if (!fresh) st |= PROTO_ST_STALE;
     if (!rt->have_sample) st |= PROTO_ST_NO_SENSOR;
 
-    float theta_incl = rt_incl_rad(rt->raw.incl);
-    float x = rt_enc_m(rt->raw.enc);
     /* The supervisor judges the raw inclinometer, not the fused estimate it guards:
-     * a stuck or failing gyro must not be able to hide a fall. */
-    uint8_t beyond = rt->have_sample && !(fabsf(theta_incl) <= rt->lean_limit);
+     * a stuck or failing gyro must not be able to hide a fall. In counts: no float. */
+    int16_t incl = rt->raw.incl;
+    uint8_t beyond = rt->have_sample &&
+                     (incl > rt->lean_limit_counts || incl < -rt->lean_limit_counts);
     if (beyond) st |= PROTO_ST_LEAN_LIMIT;
 
     if (rt->armed) {
         if (rt->stale >= RT_SENSOR_TIMEOUT_PERIODS)
             latch(rt, FAULT_SENSOR_TIMEOUT, rt->stale);
         else if (beyond)
-            latch(rt, FAULT_LEAN_LIMIT, (int32_t)(theta_incl * 1e6f));
+            latch(rt, FAULT_LEAN_LIMIT, (int32_t)(rt_incl_rad(incl) * 1e6f));
     }
 
     rt_out_t out = {0, 0};
+    rt->tau = 0.0f;
     if (rt->armed && !rt->fault && rt->have_sample) {
         /* Only while driving, and only once a sample exists: the filters then start
          * from a real reading (arming before the first SENSOR frame must not prime
@@ -233,6 +242,7 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
         est_out_t e = est_step(&rt->est, theta_incl, rt_gyro_rad_s(rt->raw.gyro),
                                rt->raw.fly_enc, rt->theta_ref);
         float tau = ctl_step(&rt->ctl, &e.meas);
+        rt->tau = tau;
         act_result_t a =
             actuation_step(&rt->act, &rt->ctl, tau, e.wheel_speed, x, rt->x_ref);
         out.duty_lean = a.duty_lean;
@@ -259,6 +269,7 @@ void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, in
     rt->msg.u.actuator.duty_drive = duty_drive;
     rt->msg.u.actuator.status = st;
     rt->msg.u.actuator.cycles = cycles;
+    rt->msg.u.actuator.tau = rt->tau;
     emit_msg(rt);
     if (rt->new_fault) {
         rt->new_fault = 0;

@@ -70,10 +70,12 @@ typedef struct {
     uint16_t seq;      /* seq of the latest sample */
     rt_raw_t raw;
     float lean_limit, theta_ref, x_ref;
+    int16_t lean_limit_counts; /* lean_limit in inclinometer counts (floor) */
     uint16_t status;   /* of the current step */
     uint16_t sticky;   /* RX_ERROR / TX_DROP since the previous ACTUATOR */
     uint16_t rx_bad_seen;
     rt_out_t out;
+    float tau;         /* the law's torque command of the current step, N·m (0 idle) */
 } rt_t;
 
 /* Boot: disarmed, HIL source, PID selected. Emits HELLO (and FAULT WATCHDOG_RESET

@@ -34,7 +34,7 @@ from hil.protocol.messages import (
 _HDR = struct.Struct("<BB")
 _CRC = struct.Struct("<H")
 _SENSOR = struct.Struct("<HhhifBH")
-_ACTUATOR = struct.Struct("<HhhHI")
+_ACTUATOR = struct.Struct("<HhhHIf")
 _CONFIG = struct.Struct("<BBBf")
 _ACK = struct.Struct("<BBB")
 _FAULT = struct.Struct("<Bi")
@@ -63,6 +63,7 @@ _FIELDS: dict[type, tuple[tuple[str, str], ...]] = {
         ("duty_drive", "i16"),
         ("status", "u16"),
         ("cycles", "u32"),
+        ("tau", "f32"),
     ),
     Config: (("token", "u8"), ("op", "u8"), ("index", "u8"), ("value", "f32")),
     Ack: (("token", "u8"), ("op", "u8"), ("err", "u8")),
@@ -140,7 +141,7 @@ _PACKERS: dict[type, tuple[int, Callable[[Message], bytes]]] = {
     ),
     Actuator: (
         MsgType.ACTUATOR,
-        lambda m: _ACTUATOR.pack(m.seq, m.duty_lean, m.duty_drive, m.status, m.cycles),
+        lambda m: _ACTUATOR.pack(m.seq, m.duty_lean, m.duty_drive, m.status, m.cycles, m.tau),
     ),
     Config: (MsgType.CONFIG, lambda m: _CONFIG.pack(m.token, m.op, m.index, m.value)),
     Ack: (MsgType.ACK, lambda m: _ACK.pack(m.token, m.op, m.err)),

@@ -133,6 +133,9 @@ class Actuator:
     duty_drive: int
     status: int  # Status bits
     cycles: int
+    # The law's flywheel torque command after its clamp, N·m (float32 on the wire):
+    # what the `paper` plant variant applies, and the control effort in N·m.
+    tau: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,7 @@ _TYPES: dict[str, type] = {
     "FAULT": Fault,
 }
 _NAMES = {cls: name for name, cls in _TYPES.items()}
-_FLOAT_FIELDS = {"x_ref", "value"}
+_FLOAT_FIELDS = {"x_ref", "value", "tau"}
 
 
 @dataclass(frozen=True)

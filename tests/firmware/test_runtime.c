@@ -187,6 +187,7 @@ static void test_arm_drives_with_correct_sign_and_echoes_seq(void **state)
     assert_int_equal(a.seq, r->seq);
     assert_int_equal(a.cycles, 1234);
     assert_true(a.duty_lean > 0); /* positive lean is brought back with positive duty */
+    assert_true(a.tau > 0.0f);    /* the law's torque command rides along, same sign */
     /* The fused lean follows a jump of the inclinometer only at the crossover, so the
      * opposite lean is checked from a fresh start: ARM re-primes the estimate. */
     assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
@@ -207,6 +208,7 @@ static void test_arm_before_first_sample_primes_from_the_sample(void **state)
     assert_int_equal(config(r, CFG_ARM, 0, 0.0f), CFG_OK);
     proto_actuator_t a = period(r, 100);
     assert_int_equal(a.duty_lean, 0);
+    assert_true(a.tau == 0.0f);
     assert_true(a.status & PROTO_ST_NO_SENSOR);
     send_sensor(r, INCL_2DEG, 0, 0);
     a = period(r, 100);
