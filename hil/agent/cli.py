@@ -17,6 +17,15 @@ def add_cli(sub: Any) -> None:
     p.add_argument("--rig", required=True, help="registered rig name this agent serves")
     p.add_argument("--token", default=None, help="agent token (default: $HIL_TOKEN)")
     p.add_argument("--poll", type=float, default=1.0, help="seconds between empty claims")
+    p.add_argument(
+        "--mqtt",
+        default=os.environ.get("HIL_MQTT_URL"),
+        help="broker URL for presence, wake-ups and live telemetry (default: $HIL_MQTT_URL; "
+        "unset: REST polling only)",
+    )
+    p.add_argument(
+        "--telemetry-hz", type=float, default=50.0, help="live telemetry rate (plant time)"
+    )
     p.add_argument("--work-dir", type=Path, default=None)
     p.add_argument("--keep-work", action="store_true", help="keep each run's local files")
     p.add_argument("--die-with-parent", action="store_true", help=argparse.SUPPRESS)
@@ -33,6 +42,16 @@ def _cmd_agent(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from hil.mqtt.settings import MqttSettings, MqttSettingsError
+
+    try:
+        mqtt = MqttSettings.from_url(args.mqtt)
+    except MqttSettingsError as e:
+        print(f"hil agent: --mqtt: {e}", file=sys.stderr)
+        return 2
+    if not args.telemetry_hz > 0:
+        print(f"hil agent: --telemetry-hz must be > 0, got {args.telemetry_hz}", file=sys.stderr)
+        return 2
     if args.die_with_parent:
         die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s agent %(message)s")
@@ -42,6 +61,8 @@ def _cmd_agent(args: argparse.Namespace) -> int:
         "rig": args.rig,
         "poll_s": args.poll,
         "keep_work": args.keep_work,
+        "mqtt": mqtt,
+        "telemetry_hz": args.telemetry_hz,
     }
     if args.work_dir is not None:
         kw["work_dir"] = args.work_dir

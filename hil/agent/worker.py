@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.agent.client import ServiceClient, ServiceError
+from hil.mqtt.settings import MqttSettings
 
 log = logging.getLogger("hil.agent")
 
@@ -50,6 +51,9 @@ class AgentSettings:
     work_dir: Path = field(default_factory=lambda: Path(tempfile.gettempdir()) / "hil-agent")
     keep_work: bool = False
     agent_id: str = field(default_factory=lambda: f"{socket.gethostname()}:{os.getpid()}")
+    # Broker for presence, wake-ups and live telemetry; disabled: REST polling only.
+    mqtt: MqttSettings = field(default_factory=MqttSettings.disabled)
+    telemetry_hz: float = 50.0
 
 
 def _record_for(
@@ -76,10 +80,21 @@ def _record_for(
     return rec.model_dump(mode="json")
 
 
-def _execute(job: dict[str, Any], out_dir: str, result_path: str, progress: Any) -> None:
-    """Child process body: run the scenario, write the RunRecord as JSON. Never raises."""
+def _execute(
+    job: dict[str, Any], out_dir: str, result_path: str, progress: Any, ring: Any = None
+) -> None:
+    """Child process body: run the scenario, write the RunRecord as JSON. Never raises.
+
+    `ring`: a `hil.mqtt.ring.TelemetryRing` the loops offer live samples into (the
+    agent's process publishes them), or None.
+    """
     die_with_parent(signal.SIGKILL)
     import traceback
+
+    if ring is not None:
+        from hil.mqtt.ring import install
+
+        install(ring)
 
     try:
         from hil.runner import run_scenario
@@ -121,18 +136,54 @@ class Agent:
         self.s = settings
         self.client = client or ServiceClient(settings.url, settings.token)
         self.stop = threading.Event()
+        self.wake = threading.Event()  # set by an MQTT wake message
+        self.claims = 0  # claim requests made
+        self.woken_claims = 0  # of which right after a wake message (not the poll timer)
         self._ctx = mp.get_context("spawn")
+        from hil.agent.mqtt import AgentLink
+
+        self.link = AgentLink(settings.mqtt, settings.rig, self.wake)
 
     def run_forever(self) -> None:
+        # Hello first: it interrupts what an earlier agent of this rig left running,
+        # before presence says `online` for this one.
         self.client.hello(self.s.rig, self.s.agent_id, {"pid": os.getpid()})
-        log.info("agent %s serving rig %s at %s", self.s.agent_id, self.s.rig, self.s.url)
+        self.link.start()
+        log.info(
+            "agent %s serving rig %s at %s (mqtt %s)",
+            self.s.agent_id,
+            self.s.rig,
+            self.s.url,
+            self.s.mqtt.redacted_url(),
+        )
+        woken = False
+        try:
+            while not self.stop.is_set():
+                try:
+                    self.wake.clear()
+                    self.claims += 1
+                    self.woken_claims += woken
+                    if woken:
+                        log.info("claiming after a wake message")
+                    worked = self.run_once()
+                    woken = False if worked else self._idle(self.s.poll_s)
+                except ServiceError as e:
+                    log.warning("service refused: %s", e)
+                    woken = self._idle(self.s.poll_s)
+        finally:
+            self.link.close()
+
+    def _idle(self, seconds: float) -> bool:
+        """Wait for the poll interval, a wake message or stop; True when woken."""
+        deadline = time.monotonic() + seconds
         while not self.stop.is_set():
-            try:
-                if not self.run_once():
-                    self.stop.wait(self.s.poll_s)
-            except ServiceError as e:
-                log.warning("service refused: %s", e)
-                self.stop.wait(self.s.poll_s)
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            # Short slices so a stop request is seen even without a wake.
+            if self.wake.wait(min(left, 0.25)):
+                return True
+        return False
 
     def run_once(self) -> bool:
         """Claim and execute one run; False when there was nothing to claim."""
@@ -145,11 +196,29 @@ class Agent:
         if work.exists():
             shutil.rmtree(work)
         work.mkdir(parents=True)
+        self.link.set_busy(str(run_id))
         try:
-            record = self._execute_leased(job, work)
+            return self._run_claimed(job, work, run_id, attempt)
+        finally:
+            self.link.set_online()
+
+    def _run_claimed(self, job: dict[str, Any], work: Path, run_id: int, attempt: int) -> bool:
+        ring = relay = None
+        if self.s.mqtt.enabled:
+            from hil.agent.mqtt import TelemetryRelay
+            from hil.mqtt.ring import TelemetryRing
+
+            ring = TelemetryRing(rate_hz=self.s.telemetry_hz)
+            relay = TelemetryRelay(self.s.mqtt, str(run_id), ring).start()
+        try:
+            record = self._execute_leased(job, work, ring)
         except LeaseLostError as e:
             log.warning("run %s attempt %s: lease lost (%s); result dropped", run_id, attempt, e)
             return True
+        finally:
+            tele = relay.close() if relay is not None else None
+        if tele is not None:
+            _note_telemetry(record, tele)
         try:
             self._upload(run_id, attempt, work / "out", record)
         except ServiceError as e:
@@ -160,7 +229,7 @@ class Agent:
             shutil.rmtree(work, ignore_errors=True)
         return True
 
-    def _execute_leased(self, job: dict[str, Any], work: Path) -> dict[str, Any]:
+    def _execute_leased(self, job: dict[str, Any], work: Path, ring: Any = None) -> dict[str, Any]:
         run_id, attempt = int(job["run_id"]), int(job["attempt"])
         lease_s = float(job["lease_s"])
         every = max(min(lease_s / 3.0, 5.0), 0.05)
@@ -168,7 +237,7 @@ class Agent:
         progress = self._ctx.Value("d", 0.0)
         proc = self._ctx.Process(
             target=_execute,
-            args=(job, str(work / "out"), str(result_path), progress),
+            args=(job, str(work / "out"), str(result_path), progress, ring),
             daemon=True,
         )
         proc.start()
@@ -244,3 +313,21 @@ class Agent:
             ctype = mimetypes.guess_type(p.name)[0] or "application/octet-stream"
             self.client.upload_artifact(run_id, attempt, name, p.read_bytes(), ctype)
         self.client.upload_result(run_id, attempt, record)
+
+
+def _note_telemetry(record: dict[str, Any], tele: dict[str, Any]) -> None:
+    """Put the live view's accounting (drops) into the run's trace meta (`run.json`)."""
+    from hil.trace import META_FILE
+
+    trace_dir = record.get("trace_dir")
+    if not trace_dir:
+        return
+    meta_path = Path(trace_dir) / META_FILE
+    if not meta_path.is_file():
+        return
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        meta["telemetry"] = tele
+        meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    except (OSError, ValueError) as e:
+        log.warning("could not note telemetry stats in %s: %s", meta_path, e)
