@@ -1,4 +1,5 @@
 /* Dispatch of the common control-law interface to the active law. */
+#include "control/fx.h"
 #include "control/laws.h"
 
 #include <string.h>
@@ -6,6 +7,18 @@
 static float clampf(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 static int finite_f(float x) { return x == x && x < 3e38f && x > -3e38f; }
+
+/* finite_f from the exponent bits: an exponent below 254 is |x| < 2^127 < 3e38, so the
+ * float compares (~50 cycles each on the AVR) run only for the top binade. */
+static int finite_fast(float x)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    return e < 254u || (e == 254u && finite_f(x));
+}
 
 void ctl_init(ctl_t *c, ctl_id_t id)
 {
@@ -35,7 +48,8 @@ void ctl_reset(ctl_t *c)
 float ctl_step(ctl_t *c, const ctl_meas_t *m)
 {
     /* A non-finite sample must not reach any law's state: hold zero torque. */
-    if (!finite_f(m->theta) || !finite_f(m->theta_dot) || !finite_f(m->theta_ref)) return 0.0f;
+    if (!finite_fast(m->theta) || !finite_fast(m->theta_dot) || !finite_fast(m->theta_ref))
+        return 0.0f;
     float tau;
     switch (c->id) {
     case CTL_PID: tau = pid_step(&c->u.pid, m); break;

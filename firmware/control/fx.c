@@ -118,3 +118,50 @@ int32_t fx_pf_to_i32(fx_pf_t a, int16_t sh)
     uint8_t k = (uint8_t)(-e);
     return (int32_t)((v + (1ul << (k - 1))) >> k);
 }
+
+fx_coef_t fx_coef_from_float(float k)
+{
+    fx_coef_t r = {0, 15};
+    if (!(k > 0.0f)) return r; /* 0 and NaN */
+    if (k >= 1.0f) {
+        r.sh = FX_COEF_ONE;
+        return r;
+    }
+    /* the largest shift whose mantissa still fits 16 bits: c in [2^15, 2^16) */
+    uint8_t sh = 0;
+    float v = k * 65536.0f;
+    while (sh < 15u && v < 32768.0f) {
+        v *= 2.0f;
+        sh++;
+    }
+    uint32_t c = (uint32_t)(v + 0.5f);
+    if (c > 65535u) {
+        if (sh == 0) {
+            r.sh = FX_COEF_ONE; /* rounds to 1 */
+            return r;
+        }
+        c = (c + 1u) >> 1; /* v rounded up to 2^16: one shift less */
+        sh--;
+    }
+    r.c = (uint16_t)c;
+    r.sh = sh;
+    return r;
+}
+
+int32_t fx_i32_from_float_p2(float x, uint8_t sh)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    uint8_t neg = (uint8_t)(c.u >> 31);
+    if (e == 255u && (c.u & 0x7FFFFFul)) return 0; /* NaN */
+    if (e == 0u) return 0;                          /* zero, denormal: far below one LSB */
+    if ((uint16_t)e + sh >= 157u) return neg ? INT32_MIN : INT32_MAX; /* |x·2^sh| >= 2^30 */
+    /* 2v by one more exponent step, truncated, then halved with rounding: nearest,
+     * half away from zero, without a soft-float add */
+    c.u += (uint32_t)(sh + 1u) << 23;
+    int32_t t = (int32_t)c.f;
+    return neg ? -((1 - t) >> 1) : (t + 1) >> 1;
+}

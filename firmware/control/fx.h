@@ -201,4 +201,54 @@ int32_t fx_pf_to_i32(fx_pf_t a, int16_t sh);
 /* exp(-x) for float x >= 0 through the same table (x < 0 is treated as 0). */
 float fx_expf_neg(float x);
 
+/* ---- constant coefficients for int32 states (runtime measurement stage, drive loop,
+ * duty map). A coefficient k in [0, 1] is c·2^-(16+sh), c < 2^16, 0 <= sh <= 15, chosen
+ * on CONFIG by fx_coef_from_float (the only float work); sh = FX_COEF_ONE marks k = 1
+ * exactly, so "no filter" settings stay exact. fx_coef_mul(a, k) = round(a·k) from the
+ * exact 48-bit product: two 16x16 multiplies, no soft-float, no 64-bit arithmetic. */
+#define FX_COEF_ONE 0xFFu
+typedef struct {
+    uint16_t c;
+    uint8_t sh;
+} fx_coef_t;
+
+fx_coef_t fx_coef_from_float(float k); /* k clamped to [0, 1]; NaN -> 0 */
+
+static inline int32_t fx_coef_mul(int32_t a, fx_coef_t k)
+{
+    if (k.sh == FX_COEF_ONE) return a;
+    /* a·c = ah·c·2^16 + al·c; floor(a·c / 2^16) = ah·c + floor(al·c / 2^16). The
+     * signed·unsigned high product is within int32 for any a, c. */
+    int32_t hi = (int32_t)(int16_t)(a >> 16) * (int32_t)k.c;
+    uint32_t lo = (uint32_t)(uint16_t)a * k.c;
+    int32_t s = hi + (int32_t)(uint16_t)(lo >> 16);
+    uint8_t n = k.sh;
+    if (n == 0) return s + (int32_t)((uint16_t)lo >> 15); /* round on the dropped half */
+    s += (int32_t)1 << (n - 1u);                              /* round half up */
+    if (n >= 8) {
+        s >>= 8; /* byte move */
+        n -= 8;
+    }
+    return s >> n;
+}
+
+/* Saturating int32 add/subtract (states that integrate an unbounded input). */
+static inline int32_t fx_add_sat32(int32_t a, int32_t b)
+{
+    int32_t s;
+    if (__builtin_add_overflow(a, b, &s)) return a < 0 ? INT32_MIN : INT32_MAX;
+    return s;
+}
+static inline int32_t fx_sub_sat32(int32_t a, int32_t b)
+{
+    int32_t s;
+    if (__builtin_sub_overflow(a, b, &s)) return a < 0 ? INT32_MIN : INT32_MAX;
+    return s;
+}
+
+/* float -> int32 of x·2^sh, rounded to nearest (half away from zero), NaN -> 0;
+ * |x·2^sh| >= 2^30 saturates to INT32_MIN/INT32_MAX. The scaling is an exponent add
+ * and the rounding an integer step (no soft-float multiply or add). */
+int32_t fx_i32_from_float_p2(float x, uint8_t sh);
+
 #endif

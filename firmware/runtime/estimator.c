@@ -2,13 +2,23 @@
 
 #include <math.h>
 
-static float clampf(float v, float lim) { return v > lim ? lim : (v < -lim ? -lim : v); }
+#include "runtime/convert.h"
 
-static void update_alpha(est_t *e)
+static void update_coefs(est_t *e)
 {
-    /* Exact first-order discretisation; expf runs on CONFIG only, never per period. */
+    /* Exact first-order discretisation; expf and the float products run on CONFIG
+     * only, never per period. Units of each product: estimator.h, "Fixed-point". */
     e->wheel_alpha = e->wheel_tf > 0.0f ? 1.0f - expf(-CTL_DT_S / e->wheel_tf) : 1.0f;
     e->incl_alpha = e->incl_tau > 0.0f ? 1.0f - expf(-CTL_DT_S / e->incl_tau) : 1.0f;
+    e->k_incl = fx_coef_from_float(e->incl_alpha);
+    e->k_wheel = fx_coef_from_float(e->wheel_alpha);
+    e->k_wcdt = fx_coef_from_float(e->fuse_wc * CTL_DT_S);   /* Q28 error -> Q28 angle */
+    e->k_bias = fx_coef_from_float(e->fuse_ki * CTL_DT_S * 0.5f); /* Q28 -> Q27 rate */
+    e->k_bemf = fx_coef_from_float(e->bemf);
+    e->k_mmkp = fx_coef_from_float(e->mm_kp);                /* Q16 speed -> Q16 rad */
+    e->k_mmki = fx_coef_from_float(e->mm_ki * (1.0f / 16.0f)); /* Q20 rad -> Q16 rad */
+    e->mm_lim_q16 = fx_i32_from_float_p2(e->mm_ref_max, 16);
+    e->fused = e->fuse_wc > 0.0f;
 }
 
 void est_init(est_t *e)
@@ -21,13 +31,15 @@ void est_init(est_t *e)
     e->mm_ref_max = RT_MM_REF_MAX_DEFAULT;
     e->incl_tau = RT_INCL_TAU_DEFAULT;
     e->bemf = RT_BEMF_DEFAULT;
-    update_alpha(e);
+    update_coefs(e);
+    e->theta_ref_bits = 0; /* +0.0f */
+    e->theta_ref_q28 = 0;
     est_reset(e);
 }
 
 void est_reset(est_t *e)
 {
-    e->theta = e->bias = e->incl_model = e->wheel = e->mm_int = 0.0f;
+    e->theta = e->bias = e->incl_model = e->wheel = e->mm_int = 0;
     e->enc_prev = 0;
     e->primed = 0;
 }
@@ -41,75 +53,115 @@ int est_set_param(est_t *e, uint8_t index, float v)
     case RT_PARAM_FUSE_WC:
         if (v > 100.0f) return -2;
         e->fuse_wc = v;
-        return 0;
+        break;
     case RT_PARAM_FUSE_KI:
         if (v > 1000.0f) return -2;
         e->fuse_ki = v;
-        return 0;
+        break;
     case RT_PARAM_WHEEL_TF:
         if (v > 10.0f) return -2;
         e->wheel_tf = v;
-        update_alpha(e);
-        return 0;
+        break;
     case RT_PARAM_MM_KP:
         if (v > 0.1f) return -2;
         e->mm_kp = v;
-        return 0;
+        break;
     case RT_PARAM_MM_KI:
         if (v > 0.1f) return -2;
         e->mm_ki = v;
-        return 0;
+        break;
     case RT_PARAM_MM_REF_MAX:
         if (v > 0.1745f) return -2;
         e->mm_ref_max = v;
-        return 0;
+        break;
     case RT_PARAM_INCL_TAU:
         if (v > 2.0f) return -2;
         e->incl_tau = v;
-        update_alpha(e);
-        return 0;
+        break;
     default: /* RT_PARAM_BEMF */
         if (v > 1.0f) return -2;
         e->bemf = v;
-        return 0;
+        break;
     }
+    update_coefs(e);
+    return 0;
 }
 
-est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, float theta_ref)
+/* The fused part: angles rad·2^28, rates rad/s·2^27 (estimator.h). Fills
+ * meas.theta and meas.theta_dot only when fusing; the callers pass the raw sample
+ * through otherwise. */
+static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_enc,
+                        float theta_ref)
 {
     est_out_t o;
     if (!e->primed) {
         /* Start from the inclinometer: the robot is near rest when armed. */
-        e->theta = e->incl_model = theta_incl;
+        e->theta = e->incl_model = th_incl;
         e->enc_prev = fly_enc;
         e->primed = 1;
     }
-    if (e->fuse_wc > 0.0f) {
-        e->incl_model += e->incl_alpha * (e->theta - e->incl_model);
-        float err = theta_incl - e->incl_model;
-        float rate = gyro - e->bias;
-        e->theta += CTL_DT_S * (rate + e->fuse_wc * err);
-        e->bias -= CTL_DT_S * e->fuse_ki * err;
-        o.meas.theta = e->theta;
-        o.meas.theta_dot = rate;
-    } else {
-        o.meas.theta = theta_incl;
-        o.meas.theta_dot = gyro;
+    if (e->fused) {
+        e->incl_model = fx_add_sat32(e->incl_model,
+                                     fx_coef_mul(fx_sub_sat32(e->theta, e->incl_model), e->k_incl));
+        int32_t err = fx_sub_sat32(th_incl, e->incl_model);
+        int32_t rate = fx_sub_sat32(gyro, e->bias);
+        /* dt·rate: Q27 -> Q28 is ×2, so the factor is 2·dt = 0.003 = 50 332·2^-24 */
+        static const fx_coef_t k_dt2 = {50332u, 8u};
+        e->theta = fx_add_sat32(e->theta, fx_add_sat32(fx_coef_mul(rate, k_dt2),
+                                                       fx_coef_mul(err, e->k_wcdt)));
+        e->bias = fx_sub_sat32(e->bias, fx_coef_mul(err, e->k_bias));
+        o.meas.theta = fx_to_float_p2(e->theta, 28);
+        o.meas.theta_dot = fx_to_float_p2(rate, 27);
     }
 
     /* Unsigned subtraction then int16: correct through the counter's wrap as long as
      * |Δ| < 32768 counts per period (far beyond the motor's no-load speed). */
     int16_t d = (int16_t)(uint16_t)(fly_enc - e->enc_prev);
     e->enc_prev = fly_enc;
-    float w_raw = (float)d * (RT_FLY_RAD_PER_COUNT / CTL_DT_S);
-    e->wheel += e->wheel_alpha * (w_raw - e->wheel);
-    o.wheel_speed = e->bemf * e->wheel;
+    int32_t w_raw = (int32_t)d * (int32_t)RT_FLY_Q16_PER_COUNT;
+    e->wheel = fx_add_sat32(e->wheel, fx_coef_mul(fx_sub_sat32(w_raw, e->wheel), e->k_wheel));
+    o.wheel_speed_q16 = fx_coef_mul(e->wheel, e->k_bemf);
 
-    float shift = e->mm_kp * e->wheel + e->mm_ki * e->mm_int;
-    float lim = e->mm_ref_max;
+    int32_t shift = fx_add_sat32(fx_coef_mul(e->wheel, e->k_mmkp), fx_coef_mul(e->mm_int, e->k_mmki));
+    int32_t lim = e->mm_lim_q16;
     /* Conditional integration: stop winding up while the shift is clamped the same way. */
-    if (!((shift >= lim && e->wheel > 0.0f) || (shift <= -lim && e->wheel < 0.0f)))
-        e->mm_int += CTL_DT_S * e->wheel;
-    o.meas.theta_ref = theta_ref - clampf(shift, lim);
+    if (!((shift >= lim && e->wheel > 0) || (shift <= -lim && e->wheel < 0))) {
+        /* ∫ω dt in rad·2^20 from Q16: dt·16 = 0.024 = 50 332·2^-21 */
+        static const fx_coef_t k_dt16 = {50332u, 5u};
+        e->mm_int = fx_add_sat32(e->mm_int, fx_coef_mul(e->wheel, k_dt16));
+    }
+    shift = shift > lim ? lim : (shift < -lim ? -lim : shift);
+    union {
+        float f;
+        uint32_t u;
+    } r = {theta_ref};
+    if (r.u != e->theta_ref_bits) { /* the setpoint changes on CONFIG only */
+        e->theta_ref_bits = r.u;
+        e->theta_ref_q28 = fx_i32_from_float_p2(theta_ref, 28);
+    }
+    /* |shift| <= 0.1745 rad, so the Q16 -> Q28 shift cannot overflow */
+    o.meas.theta_ref = fx_to_float_p2(fx_sub_sat32(e->theta_ref_q28, shift * 4096), 28);
+    return o;
+}
+
+est_out_t est_step_raw(est_t *e, int16_t incl, int16_t gyro, uint16_t fly_enc, float theta_ref)
+{
+    est_out_t o = step_q(e, fx_mul(incl, RT_INCL_Q28_PER_COUNT),
+                         fx_mul(gyro, RT_GYRO_Q27_PER_COUNT), fly_enc, theta_ref);
+    if (!e->fused) {
+        o.meas.theta = rt_incl_rad(incl);
+        o.meas.theta_dot = rt_gyro_rad_s(gyro);
+    }
+    return o;
+}
+
+est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, float theta_ref)
+{
+    est_out_t o = step_q(e, fx_i32_from_float_p2(theta_incl, 28),
+                         fx_i32_from_float_p2(gyro, 27), fly_enc, theta_ref);
+    if (!e->fused) {
+        o.meas.theta = theta_incl;
+        o.meas.theta_dot = gyro;
+    }
     return o;
 }

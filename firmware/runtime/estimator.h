@@ -30,6 +30,7 @@
 #include <stdint.h>
 
 #include "control/controller.h"
+#include "control/fx.h"
 
 /* Flywheel motor encoder: 500 lines ×4 edges on the motor shaft, nominal gear 4. */
 #define RT_FLY_COUNTS_PER_MOTOR_REV 2000.0f
@@ -60,27 +61,50 @@
  * nominal one — an open robustness finding (docs/firmware.md). */
 #define RT_BEMF_DEFAULT 1.0f
 
+/* Fixed-point formats of the per-period arithmetic (no soft-float on the hot path;
+ * the float settings above are converted to fx_coef_t on CONFIG):
+ *   angles θ̂, y, θ_incl, θ_ref   rad · 2^28 (int32, ±8 rad; the inclinometer count is
+ *                                 π/32768 rad = 25 736·2^-28, within 3e-6)
+ *   rates ω, b̂                   rad/s · 2^27 (±16 rad/s; gyro LSB = 17 882·2^-27)
+ *   flywheel speed               rad/s · 2^16 (count difference × 34 315)
+ *   setpoint shift               rad · 2^16; momentum integral rad · 2^20
+ * Every state update saturates instead of wrapping. */
+#define RT_INCL_Q28_PER_COUNT 25736  /* π/32768 · 2^28 = 25 735.9 */
+#define RT_GYRO_Q27_PER_COUNT 17882  /* π/180/131 · 2^27 = 17 881.6 */
+#define RT_FLY_Q16_PER_COUNT 34315u  /* 2π/8000/0.0015 · 2^16 = 34 314.9 */
+
 typedef struct {
     /* settings */
     float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max, incl_tau, bemf;
     float wheel_alpha, incl_alpha; /* from wheel_tf, incl_tau */
+    /* the settings as fixed-point coefficients (est_set_param, est_init) */
+    fx_coef_t k_incl, k_wheel, k_wcdt, k_bias, k_bemf, k_mmkp, k_mmki;
+    int32_t mm_lim_q16;
+    uint8_t fused;          /* fuse_wc > 0 */
+    uint32_t theta_ref_bits; /* the float setpoint last converted ... */
+    int32_t theta_ref_q28;  /* ... and its value */
     /* state */
-    float theta, bias, incl_model, wheel, mm_int;
+    int32_t theta, bias, incl_model, wheel, mm_int;
     uint16_t enc_prev;
     uint8_t primed;
 } est_t;
 
 typedef struct {
-    ctl_meas_t meas;   /* what the law gets */
-    float wheel_speed; /* rad/s, flywheel relative to the body, for the duty map */
+    ctl_meas_t meas;         /* what the law gets */
+    int32_t wheel_speed_q16; /* rad/s · 2^16, flywheel relative to the body, for the duty map */
 } est_out_t;
+
+static inline float est_wheel_speed(const est_out_t *o) { return (float)o->wheel_speed_q16 * (1.0f / 65536.0f); }
 
 void est_init(est_t *e);   /* default settings, state reset */
 void est_reset(est_t *e);  /* state only: primes again from the next sample */
 /* 0 on success, -1 unknown index, -2 bad value (left unchanged). */
 int est_set_param(est_t *e, uint8_t index, float value);
-/* One period: raw inclinometer angle (rad), raw gyro rate (rad/s), flywheel encoder
- * count, configured lean setpoint (rad). */
+/* One period from the raw counts (the runtime's path): inclinometer count, gyro count,
+ * flywheel encoder count, configured lean setpoint (rad). */
+est_out_t est_step_raw(est_t *e, int16_t incl, int16_t gyro, uint16_t fly_enc, float theta_ref);
+/* The same stage from SI inputs (tests, host tools): raw inclinometer angle (rad), raw
+ * gyro rate (rad/s), flywheel encoder count, configured lean setpoint (rad). */
 est_out_t est_step(est_t *e, float theta_incl, float gyro, uint16_t fly_enc, float theta_ref);
 
 #endif

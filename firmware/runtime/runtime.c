@@ -51,6 +51,14 @@ static void latch(rt_t *rt, uint8_t code, int32_t detail)
     rt->new_fault = 1;
 }
 
+static void set_lean_limit(rt_t *rt, float limit)
+{
+    rt->lean_limit = limit;
+    /* The supervisor compares counts: |raw·π/32768| <= limit  <=>  |raw| <= limit/LSB
+     * (floor; the limit is at most π/2 = 16 384 counts). */
+    rt->lean_limit_counts = (int16_t)(limit * (1.0f / RT_INCL_RAD_PER_LSB));
+}
+
 void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
 {
     memset(rt, 0, sizeof *rt);
@@ -73,14 +81,6 @@ void rt_init(rt_t *rt, uint8_t reset_cause, const rt_io_t *io)
 }
 
 static int finite_abs_le(float v, float max) { return isfinite(v) && fabsf(v) <= max; }
-
-static void set_lean_limit(rt_t *rt, float limit)
-{
-    rt->lean_limit = limit;
-    /* The supervisor compares counts: |raw·π/32768| <= limit  <=>  |raw| <= limit/LSB
-     * (floor; the limit is at most π/2 = 16 384 counts). */
-    rt->lean_limit_counts = (int16_t)(limit * (1.0f / RT_INCL_RAD_PER_LSB));
-}
 
 static uint8_t config(rt_t *rt, const proto_config_t *c)
 {
@@ -239,12 +239,12 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
          * from a real reading (arming before the first SENSOR frame must not prime
          * the lean estimate from zeros), and a run does not depend on how long the
          * host waited before it. */
-        est_out_t e = est_step(&rt->est, theta_incl, rt_gyro_rad_s(rt->raw.gyro),
-                               rt->raw.fly_enc, rt->theta_ref);
+        est_out_t e =
+            est_step_raw(&rt->est, incl, rt->raw.gyro, rt->raw.fly_enc, rt->theta_ref);
         float tau = ctl_step(&rt->ctl, &e.meas);
         rt->tau = tau;
-        act_result_t a =
-            actuation_step(&rt->act, &rt->ctl, tau, e.wheel_speed, x, rt->x_ref);
+        act_result_t a = actuation_step(&rt->act, &rt->ctl, tau, e.wheel_speed_q16,
+                                        rt->raw.enc, rt->x_ref);
         out.duty_lean = a.duty_lean;
         out.duty_drive = a.duty_drive;
         if (a.sat_lean) st |= PROTO_ST_SAT_LEAN;

@@ -564,25 +564,25 @@ static void test_wheel_speed_through_wrap(void **state)
         assert_int_equal(est_set_param(&e, RT_PARAM_MM_KP, 0.0f), 0);
         assert_int_equal(est_set_param(&e, RT_PARAM_MM_KI, 0.0f), 0);
         double phi = 60000.0 * RT_FLY_RAD_PER_COUNT; /* near the wrap */
-        est_out_t o = {{0}, 0};
+        est_out_t o = {{0, 0, 0}, 0};
         float sum = 0.0f;
         for (int k = 0; k < 1000; k++) {
             uint16_t c = (uint16_t)(uint32_t)(int64_t)floor(phi / RT_FLY_RAD_PER_COUNT);
             o = est_step(&e, 0.0f, 0.0f, c, 0.0f);
-            if (k >= 500) sum += o.wheel_speed;
+            if (k >= 500) sum += est_wheel_speed(&o);
             phi += speeds[s] * DT;
             assert_true(o.meas.theta_ref == 0.0f); /* momentum loop off */
         }
         /* Mean over 0.75 s: within one count over the window of the true speed. */
         float tol = RT_FLY_RAD_PER_COUNT / (500 * DT) + 1e-3f * fabsf(speeds[s]);
         assert_true(fabsf(sum / 500 - speeds[s]) < tol);
-        assert_true(fabsf(o.wheel_speed - speeds[s]) < 0.6f); /* one period, filtered */
+        assert_true(fabsf(est_wheel_speed(&o) - speeds[s]) < 0.6f); /* one period, filtered */
     }
     est_t e;
     est_init(&e);
     assert_int_equal(est_set_param(&e, RT_PARAM_BEMF, 0.0f), 0);
     est_step(&e, 0.0f, 0.0f, 100, 0.0f);
-    assert_true(est_step(&e, 0.0f, 0.0f, 200, 0.0f).wheel_speed == 0.0f);
+    assert_true(est_step(&e, 0.0f, 0.0f, 200, 0.0f).wheel_speed_q16 == 0);
 }
 
 /* A wheel spinning at +40 rad/s moves the setpoint negative (gravity then asks for a
