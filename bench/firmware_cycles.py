@@ -6,7 +6,10 @@ seeded input sequence and reads Timer1 around every call), runs it under simavr
 {"controller", "min", "median", "max", "max_fraction_of_budget", "steps"}.
 Timer1 runs at prescaler 8, so figures are multiples of 8 cycles (resolution 8).
 
-Usage: .venv/bin/python bench/firmware_cycles.py [--no-build]
+With --profile it runs the -DRB_PROFILE build instead and adds, per RIBTC run, the
+max cycles of each phase of ribtc_step (rows "<run>_phase<i>", see ribtc.c RB_MARK).
+
+Usage: .venv/bin/python bench/firmware_cycles.py [--no-build] [--profile]
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ELF = ROOT / "firmware" / "build" / "bench" / "cycles.elf"
+ELF_PROFILE = ELF.with_name("cycles_prof.elf")
 BUDGET_CYCLES = 24_000  # 1.5 ms at 16 MHz
 COUNT_CYCLES = 8  # Timer1 prescaler of the bench program
 
@@ -47,11 +51,14 @@ def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-build", action="store_true", help="use the existing ELF")
+    ap.add_argument("--profile", action="store_true", help="per-phase RIBTC maxima")
     args = ap.parse_args()
+    elf = ELF_PROFILE if args.profile else ELF
     if not args.no_build:
-        subprocess.run(["make", "-s", "-C", str(ROOT / "firmware" / "bench")], check=True)
+        target = ["profile"] if args.profile else []
+        subprocess.run(["make", "-s", "-C", str(ROOT / "firmware" / "bench"), *target], check=True)
     out = subprocess.run(
-        ["simavr", str(ELF)], capture_output=True, text=True, timeout=300, check=False
+        ["simavr", str(elf)], capture_output=True, text=True, timeout=300, check=False
     )
     lines = (out.stdout + out.stderr).splitlines()
     if not any(line.startswith("O:end") for line in lines):

@@ -65,6 +65,11 @@ static void input(uint16_t n, ctl_meas_t *m)
 static ctl_t ctl;
 static volatile float sink; /* keeps the result alive */
 
+#ifdef RB_PROFILE
+/* Timer1 stamps left by ribtc.c between the phases of a step (-DRB_PROFILE build). */
+extern volatile uint16_t rb_prof[8];
+#endif
+
 static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value,
                 int8_t set_index2, float set_value2)
 {
@@ -72,9 +77,15 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
     if (set_index >= 0) ctl_set_param(&ctl, (uint8_t)set_index, set_value);
     if (set_index2 >= 0) ctl_set_param(&ctl, (uint8_t)set_index2, set_value2);
     lcg = 12345u;
+#ifdef RB_PROFILE
+    uint16_t pmax[7] = {0};
+#endif
     for (uint16_t n = 0; n < STEPS; ++n) {
         ctl_meas_t m;
         input(n, &m);
+#ifdef RB_PROFILE
+        for (uint8_t i = 0; i < 8; ++i) rb_prof[i] = 0;
+#endif
         uint16_t t0 = TCNT1;
         float tau = ctl_step(&ctl, &m);
         uint16_t t1 = TCNT1;
@@ -83,7 +94,26 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
         put_c(' ');
         put_u((uint16_t)(t1 - t0)); /* counts of 8 cycles */
         put_c('\r');
+#ifdef RB_PROFILE
+        /* stamps were zeroed before the step: a phase the step skipped counts nothing */
+        if (id == CTL_RIBTC)
+            for (uint8_t i = 0; i < 7; ++i) {
+                uint16_t dt = (uint16_t)(rb_prof[i + 1] - rb_prof[i]);
+                if (rb_prof[i] && rb_prof[i + 1] && dt > pmax[i]) pmax[i] = dt;
+            }
+#endif
     }
+#ifdef RB_PROFILE
+    if (id == CTL_RIBTC)
+        for (uint8_t i = 0; i < 7; ++i) {
+            put_s(name);
+            put_s("_phase");
+            put_c((char)('0' + i));
+            put_c(' ');
+            put_u(pmax[i]);
+            put_c('\r');
+        }
+#endif
 }
 
 int main(void)
@@ -123,9 +153,11 @@ int main(void)
     run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
     run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);
     run("elman", CTL_ELMAN, -1, 0, -1, 0);
+    /* defaults: experimental set, amortised adaptation (docs/controllers.md) */
     run("ribtc", CTL_RIBTC, -1, 0, -1, 0);
-    run("ribtc_exp", CTL_RIBTC, 8, 1.0f, -1, 0);
-    run("ribtc_amortised", CTL_RIBTC, 10, 1.0f, -1, 0);
+    run("ribtc_sim_set", CTL_RIBTC, 8, 0.0f, -1, 0);
+    run("ribtc_every_period", CTL_RIBTC, 10, 0.0f, -1, 0);
+    run("ribtc_sim_every_period", CTL_RIBTC, 8, 0.0f, 10, 0.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
     put_s("end\r");
     cli();

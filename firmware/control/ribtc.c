@@ -8,7 +8,7 @@
  *   b (int16)                        Q1.15    w = 1/v (int16)          Q6.9
  *   q (forward int16)                Q5.10    storage of q (int32)     Q5.26
  *   r (forward int16)                r·2^18   storage of r (int32)     r·2^34
- *   y_prev (int16)                   Q7.8     b·ψ, y (int32)           Q.23 / Q.20
+ *   y_prev (int16)                   Q4.11    b·ψ, y (int32)           Q.23 / Q.20
  *   gradients G_m, G_v, h (int16)    Q6.9
  */
 #include "control/fx.h"
@@ -31,10 +31,17 @@ volatile uint16_t rb_prof[8];
 #define A_ST (536870912.0f)         /* Q2.29 = 2^29 */
 #define Q_ST (67108864.0f)          /* Q5.26 = 2^26 */
 #define R_ST (17179869184.0f)       /* 2^34 */
-#define Q_MAX ((int32_t)(28.0f * Q_ST)) /* |q| <= 28 keeps Σ b·ψ inside int32 */
-#define M_MAX ((int32_t)(3.99f * A_ST))
-#define V_MAX ((int32_t)(3.99f * A_ST))
-#define R_MAX ((int32_t)(0.124f * R_ST))
+/* Ranges as high-word limits (|storage| ≤ LIM·2^16). |q| ≤ 28 keeps Σ b·ψ inside
+ * int32 and a q step is < 2 (rate cap 0.5, |Γ| < 4), so q + Δq < 32 never wraps;
+ * m, v ≤ 3 and r ≤ 0.1 leave room for one step of ≤ 2^28 LSB (0.5, resp. 2^-6). */
+#define Q_HI ((int16_t)(28 * 1024))
+#define M_HI ((int16_t)(3 * 8192))
+#define V_HI ((int16_t)(3 * 8192))
+#define R_HI ((int16_t)(0.1f * 262144.0f))
+#define Q_MAX ((int32_t)Q_HI << 16)
+#define M_MAX ((int32_t)M_HI << 16)
+#define V_MAX ((int32_t)V_HI << 16)
+#define R_MAX ((int32_t)R_HI << 16)
 #define DEG (0.017453292519943295f)
 
 /* Paper's initial values (section IV): simulation set in rad, experimental set in
@@ -46,19 +53,18 @@ static const float exp_q0[NF] = {-1.5f, -1.125f, -0.75f, -0.375f, 0.375f, 0.75f,
 
 static int32_t clamp32(int32_t x, int32_t lo, int32_t hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* Saturating int32 add: a learning step can never wrap a parameter around. */
-static int32_t add_sat(int32_t a, int32_t b)
-{
-    int32_t s;
-    if (__builtin_add_overflow(a, b, &s)) return b > 0 ? INT32_MAX : INT32_MIN;
-    return s;
-}
-
 static int16_t recip_w(int32_t v_st)
 {
     /* 1/v in Q6.9 from v in Q2.29 (init and the rare large-jump path only). */
     float v = (float)v_st * (1.0f / A_ST);
     return fx_from_float(1.0f / v, 512.0f);
+}
+
+/* v_floor as a high word, rounded up so that v ≥ v_floor holds exactly */
+static int16_t rb_v_lo(const ctl_ribtc_t *p)
+{
+    int16_t lo = fx_from_float(p->v_floor, 8192.0f);
+    return (float)lo < p->v_floor * 8192.0f ? (int16_t)(lo + 1) : lo;
 }
 
 static float unit_scale(const ctl_ribtc_t *p) { return p->set ? 1.0f / DEG : 1.0f; }
@@ -105,9 +111,9 @@ static void set_defaults_of_set(ctl_ribtc_t *p)
 void ribtc_defaults(ctl_ribtc_t *p)
 {
     memset(p, 0, sizeof *p);
-    p->set = 0;
+    p->set = 1;
     p->adapt = 0x0F;
-    p->amortise = 0;
+    p->amortise = 1;
     p->mu[0] = 1000.0f; p->mu[1] = p->mu[2] = p->mu[3] = 100.0f;
     p->eps = 1.0f;
     p->v_floor = 0.02f;
@@ -159,13 +165,15 @@ int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
 }
 
 /* ---- one step ---------------------------------------------------------------------
- * Cycle budget (docs/controllers.md, "Cycles"): every per-field quantity is an int16
- * in a static scratch block walked by pointer (no frame-pointer arithmetic on a big
- * stack frame), products come from fx_mul (inline MULs on the AVR), the exp is one
- * table read per field (Π_i exp(-d²) = exp(-Σ_i d²)), b_k and b_k·ψ_k are computed
- * once and shared by the output and all four gradients, and the four learning-rate
- * normalisations are pseudo-float (16-bit mantissa, table reciprocal): no soft-float
- * division anywhere in the step. */
+ * Cycle budget (docs/controllers.md, "Cycles"). The previous fused loops kept six or
+ * more pointers live and spilled them to the frame on every element (the AVR has
+ * three pointer registers); here every loop does one job over at most three arrays
+ * of a static scratch block, the shift in the recurrent product is a byte move
+ * (y(N-1) in Q4.11), the learning-rate shift is chosen once per vector instead of per
+ * element, and with `amortise` (the default) only one of m, v, r adapts per period.
+ * Products come from fx_mul (inline MULs on the AVR), the exp is one table read per
+ * field (Π_i exp(-d²) = exp(-Σ_i d²)), and the learning-rate normalisations are
+ * pseudo-float (16-bit mantissa, table reciprocal): no soft-float division. */
 typedef struct {
     uint32_t s[NF];      /* Σ_i d_ik², Q8.24 */
     int16_t xr[NI * NF]; /* x_r, Q2.13, i-major like p->m */
@@ -191,7 +199,7 @@ static rb_scratch_t rb_scratch;
 #endif
 
 /* A learning rate as applied to one parameter vector: Δ_storage = (M·G) >> sh, with
- * sh in {24, 16, 8, 0} (byte moves), or "coarse" sh = -2: clamp(M·G, ±2^27)·4.
+ * sh in {24, 16, 8, 0} (byte moves), or "coarse" sh = -2: clamp(M·G, ±2^26)·4.
  * M = g·2^(C + sh) keeps 8..15 significant bits; C = F_storage - F_gradient. */
 typedef struct {
     int16_t m;
@@ -209,7 +217,7 @@ static rb_rate_t rb_rate(fx_pf_t g, uint8_t neg, int16_t c, uint8_t coarse)
     if (t <= -25) sh = 24;
     else if (t <= -17) sh = 16;
     else if (t <= -9) sh = 8;
-    else if (t <= -1 || !coarse) sh = 0;
+    else if (t <= -3 || !coarse) sh = 0; /* M < 2^13 (q: bounded by its rate cap) */
     else sh = RB_COARSE;
     int16_t k = (int16_t)(-(t + sh)); /* right shift of the mantissa */
     uint16_t m;
@@ -226,26 +234,52 @@ static rb_rate_t rb_rate(fx_pf_t g, uint8_t neg, int16_t c, uint8_t coarse)
     return r;
 }
 
-static inline int32_t rb_delta(rb_rate_t g, int16_t grad)
+/* Δ = (M·G) >> sh with sh a compile-time constant after inlining (one loop per shift,
+ * no per-element dispatch). |Δ| ≤ 2^28 storage LSB in every case (rb_rate), which is
+ * what lets the updates below add without an overflow check. */
+static inline __attribute__((always_inline)) int32_t rb_delta_sh(int16_t m, int16_t grad,
+                                                                 int8_t sh)
 {
-    int32_t p = fx_mul(g.m, grad);
-    switch (g.sh) {
-    case 24: return (int8_t)(p >> 24);
-    case 16: return fx_hi16(p);
-    case 8: return p >> 8;
-    case 0: return p;
-    default:
-        /* one learning step moves a parameter by at most 2^29 storage LSB */
-        if (p > (1l << 27)) p = 1l << 27;
-        if (p < -(1l << 27)) p = -(1l << 27);
-        return p * 4;
-    }
+    int32_t p = fx_mul(m, grad);
+    if (sh == 24) return (int8_t)(p >> 24);
+    if (sh == 16) return fx_hi16(p);
+    if (sh == 8) return p >> 8;
+    if (sh == 0) return p; /* |M| < 2^13 here, so |p| < 2^28 */
+    if (p > (1l << 26)) p = 1l << 26;
+    if (p < -(1l << 26)) p = -(1l << 26);
+    return p * 4;
 }
 
-static void rb_apply(int32_t *st, const int16_t *grad, uint8_t n, rb_rate_t g, int32_t lo, int32_t hi)
+/* st += Δ, then |st| ≤ lim·2^16, decided on the high word (two byte compares): the
+ * limits are whole high-word values and |st| + |Δ| < 2^31 by the ranges above. */
+static inline __attribute__((always_inline)) int32_t rb_clamp_hi(int32_t s, int16_t lim)
 {
-    if (g.m == 0) return;
-    for (uint8_t j = 0; j < n; ++j, ++st) *st = clamp32(add_sat(*st, rb_delta(g, *grad++)), lo, hi);
+    int16_t h = fx_hi16(s);
+    if (h >= lim) return (int32_t)lim << 16;
+    if (h < -lim) return -((int32_t)lim << 16);
+    return s;
+}
+
+static inline __attribute__((always_inline)) void
+rb_apply_sh(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, int16_t m, int8_t sh,
+            int16_t lim)
+{
+    do {
+        *st = rb_clamp_hi(*st + rb_delta_sh(m, *grad++, sh), lim);
+        st += stride;
+    } while (--n);
+}
+
+static void rb_apply(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, rb_rate_t g,
+                     int16_t lim)
+{
+    switch (g.sh) {
+    case 24: rb_apply_sh(st, grad, n, stride, g.m, 24, lim); break;
+    case 16: rb_apply_sh(st, grad, n, stride, g.m, 16, lim); break;
+    case 8: rb_apply_sh(st, grad, n, stride, g.m, 8, lim); break;
+    case 0: rb_apply_sh(st, grad, n, stride, g.m, 0, lim); break;
+    default: rb_apply_sh(st, grad, n, stride, g.m, RB_COARSE, lim); break;
+    }
 }
 
 /* 1/v in Q6.9 from v in Q2.29 without soft-float: 2^38/v_st by the table reciprocal. */
@@ -255,11 +289,54 @@ static int16_t recip_w_fx(int32_t v_st)
     return (int16_t)(w > 32767 ? 32767 : w);
 }
 
+/* w = 1/v after v changed, from the previous w: one Newton step w(2 - v·w) when the
+ * change is small (|1 - v·w| < 2^-8, so the step leaves a relative error < 2^-16,
+ * below one LSB of Q6.9), the table reciprocal (~600 cycles) otherwise. v·w keeps all
+ * of v's bits: high word × w plus (low word × w) >> 16, in Q.22. */
+static int16_t rb_recip_update(int32_t v_st, int16_t w)
+{
+    int32_t vw = fx_mul(fx_hi16(v_st), w) + (int32_t)(fx_umul((uint16_t)v_st, (uint16_t)w) >> 16);
+    int32_t e = (1l << 23) - vw; /* 2 - v·w, Q.22 */
+    int16_t e14 = (int16_t)(e >> 8);
+    if (e14 < 16384 - 64 || e14 > 16384 + 64) return recip_w_fx(v_st);
+    int32_t wn = fx_mul(w, e14);                       /* Q.23 */
+    return fx_shr_sat(wn + (1l << 13), 14);
+}
+
+/* v += Δ within [lo·2^16, V_HI·2^16]; w = 1/v recomputed only where v changed. */
+static inline __attribute__((always_inline)) void
+rb_apply_v_sh(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8_t sh, int16_t lo)
+{
+    for (uint8_t j = 0; j < NI * NF; ++j) {
+        int32_t vn = v[j] + rb_delta_sh(m, grad[j], sh);
+        int16_t h = fx_hi16(vn);
+        if (h >= V_HI) vn = (int32_t)V_HI << 16;
+        else if (h < lo) vn = (int32_t)lo << 16;
+        if (vn == v[j]) continue;
+        v[j] = vn;
+        w[j] = rb_recip_update(vn, w[j]);
+    }
+}
+
+static void rb_apply_v(int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t g, int16_t lo)
+{
+    switch (g.sh) {
+    case 24: rb_apply_v_sh(v, w, grad, g.m, 24, lo); break;
+    case 16: rb_apply_v_sh(v, w, grad, g.m, 16, lo); break;
+    case 8: rb_apply_v_sh(v, w, grad, g.m, 8, lo); break;
+    case 0: rb_apply_v_sh(v, w, grad, g.m, 0, lo); break;
+    default: rb_apply_v_sh(v, w, grad, g.m, RB_COARSE, lo); break;
+    }
+}
+
 /* dt = 0.0015 s as a pseudo-float: 50332·2^-25 */
 #define RB_DT_M ((uint16_t)(CTL_DT_S * 33554432.0f + 0.5f))
 #define RB_DT_E (-25)
 _Static_assert(CTL_DT_S * 33554432.0f >= 32768.0f && CTL_DT_S * 33554432.0f < 65535.0f,
                "RB_DT_E must be re-chosen for this CTL_DT_S");
+/* Amortised m, v, r: each adapts every RB_SLOTS-th period with RB_SLOTS·dt. */
+#define RB_SLOTS 3
+static const fx_pf_t rb_slots_pf = {49152u, -14}; /* 3 = 49152·2^-14 */
 
 /* g = num/(ε + n·2^nsh), all magnitudes */
 static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
@@ -267,6 +344,49 @@ static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
     fx_pf_t pn = fx_pf_from_u32(n);
     pn.e = (int16_t)(pn.e + nsh);
     return fx_pf_mul(num, fx_pf_recip(fx_pf_add(eps, pn)));
+}
+
+/* ∂y/∂m = 2bψ·d/v (Q6.9) into S->gm; returns ‖·‖² in Q.10. */
+static uint32_t rb_grad_m(rb_scratch_t *S, const int16_t *w)
+{
+    uint32_t n = 0;
+    for (uint8_t j = 0; j < NI * NF; ++j) {
+        int16_t pp = fx_mulsh(S->a[j & (NF - 1)], S->d[j], 11); /* 2bψd, Q5.10 */
+        int16_t g = fx_mulsh(pp, w[j], 10);
+        S->gm[j] = g;
+        n += (uint32_t)fx_mul(g, g) >> 8;
+    }
+    return n;
+}
+
+/* ∂y/∂v = 2bψ·d²/v (Q6.9) into S->gv; returns ‖·‖² in Q.10. */
+static uint32_t rb_grad_v(rb_scratch_t *S, const int16_t *w)
+{
+    uint32_t n = 0;
+    for (uint8_t j = 0; j < NI * NF; ++j) {
+        int16_t dd = S->d[j];
+        int16_t pp = fx_mulsh(S->a[j & (NF - 1)], dd, 11);
+        int16_t g = fx_mulsh(fx_mulsh(pp, dd, 12), w[j], 10);
+        S->gv[j] = g;
+        n += (uint32_t)fx_mul(g, g) >> 8;
+    }
+    return n;
+}
+
+/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs S->gm) into S->gh; returns ‖h‖² in Q.10. */
+static uint32_t rb_grad_h(rb_scratch_t *S, const int32_t (*q)[3])
+{
+    uint32_t n = 0;
+    for (uint8_t i = 0; i < NI; ++i) {
+        const int16_t *gm = S->gm + i * NF;
+        int16_t *gh = S->gh + i * NF;
+        for (uint8_t k = 0; k < NF; ++k) {
+            int16_t g = fx_sub_sat16(fx_mulhi(S->b[k], fx_hi16(q[k][1 + i])), gm[k]);
+            gh[k] = g;
+            n += (uint32_t)fx_mul(g, g) >> 8;
+        }
+    }
+    return n;
 }
 
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
@@ -278,49 +398,46 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     float e2 = p->k1 * e1 - meas->theta_dot;
     const int16_t yp = p->y_prev;
 
-    /* Pass 1, per input i and field k: x_r = x_i + r_ik·y(N-1) (eq. 12),
-     * d = (x_r - m)/v, s_k = Σ_i d². */
+    /* Pass 1: x_r = x_i + r_ik·y(N-1) (eq. 12); r·2^18 × y·2^11 → Q2.13 is the high
+     * word, and |r·y| ≤ 0.124·16 < 2 needs no saturation before the add. */
     {
-        const int32_t *rp = &p->r[0][0], *mp = &p->m[0][0];
-        const int16_t *wp = &p->w[0][0];
-        int16_t *xrp = S->xr, *dp = S->d;
-        for (uint8_t i = 0; i < NI; ++i) {
-            const int16_t xi = fx_from_float_p2(i ? e2 : e1, 13);
-            uint32_t *sp = S->s;
-            for (uint8_t k = 0; k < NF; ++k) {
-                /* r·2^18 × y·2^8 → Q2.13 */
-                int16_t xv = fx_add_sat16(xi, fx_mulsh(fx_hi16(*rp++), yp, 13));
-                *xrp++ = xv;
-                int16_t di = fx_mulsh(fx_sub_sat16(xv, fx_hi16(*mp++)), *wp++, 10);
-                *dp++ = di;
-                uint32_t sq = (uint32_t)fx_mul(di, di); /* ≤ 2·32767² < 2^31 summed */
-                if (i == 0) *sp++ = sq;
-                else *sp++ += sq;
-            }
-        }
+        const int32_t *r = &p->r[0][0];
+        int16_t xi = fx_from_float_p2(e1, 13);
+        for (uint8_t k = 0; k < NF; ++k) S->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
+        xi = fx_from_float_p2(e2, 13);
+        for (uint8_t k = NF; k < NI * NF; ++k)
+            S->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
     }
-
+    /* d = (x_r - m)/v */
+    {
+        const int32_t *m = &p->m[0][0];
+        const int16_t *w = &p->w[0][0];
+        for (uint8_t j = 0; j < NI * NF; ++j)
+            S->d[j] = fx_mulsh(fx_sub_sat16(S->xr[j], fx_hi16(m[j])), w[j], 10);
+    }
+    /* s_k = Σ_i d² (≤ 2·32767² < 2^31), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
+    for (uint8_t k = 0; k < NF; ++k) {
+        int16_t d0 = S->d[k], d1 = S->d[k + NF];
+        S->b[k] = fx_exp_neg_q24((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
+    }
     RB_MARK(1);
-    /* Pass 2, per field: b_k = Π_i φ_ik = exp(-s_k) (eq. 13), Γ = b·[1, x_r1, x_r2]
-     * (eq. 15, also ∂y/∂q), b·ψ_k, y = Σ_k b·ψ_k (Q.20). */
+    /* Γ = b·[1, x_r1, x_r2] (eq. 15, also ∂y/∂q) */
+    for (uint8_t k = 0; k < NF; ++k) {
+        int16_t bk = S->b[k];
+        S->bx[k] = fx_mulsh15(bk, S->xr[k]);
+        S->bx[k + NF] = fx_mulsh15(bk, S->xr[k + NF]);
+    }
+    /* b·ψ_k and y = Σ_k b·ψ_k: q0·b + q1·b·x_r1 + q2·b·x_r2 in Q.23; |q| ≤ 28,
+     * |x| < 4 → < 2^31 */
     int32_t y = 0;
     {
-        const int32_t *qp = &p->q[0][0];
-        const uint32_t *sp = S->s;
-        const int16_t *x0 = S->xr, *x1 = S->xr + NF;
-        int16_t *bp = S->b, *b0 = S->bx, *b1 = S->bx + NF, *ap = S->a;
+        const int32_t(*q)[3] = p->q;
         for (uint8_t k = 0; k < NF; ++k) {
-            int16_t bk = fx_exp_neg_q24(*sp++);
-            *bp++ = bk;
-            int16_t g0 = fx_mulsh15(bk, *x0++), g1 = fx_mulsh15(bk, *x1++);
-            *b0++ = g0;
-            *b1++ = g1;
-            /* b·ψ = q0·b + q1·b·x_r1 + q2·b·x_r2 in Q.23; |q| ≤ 28, |x| < 4 → < 2^31 */
-            int32_t tk = (fx_mul(fx_hi16(qp[0]), bk) >> 2) + fx_mul(fx_hi16(qp[1]), g0) +
-                         fx_mul(fx_hi16(qp[2]), g1);
-            qp += 3;
-            *ap++ = fx_shr_sat(tk, 13);
-            y += tk >> 3;
+            int32_t tk = (fx_mul(fx_hi16(q[k][0]), S->b[k]) >> 2) +
+                         fx_mul(fx_hi16(q[k][1]), S->bx[k]) +
+                         fx_mul(fx_hi16(q[k][2]), S->bx[k + NF]);
+            S->a[k] = fx_shr_sat(tk, 13);
+            y += tk >> 3; /* Q.20 */
         }
     }
 
@@ -329,116 +446,74 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     float ur = p->kr * e2;
     p->y = yf;
     p->u_r = ur;
-    p->y_prev = fx_shr_sat(y, 12);
+    p->y_prev = fx_shr_sat(y, 9); /* Q4.11: the recurrent input saturates at ±16 N·m */
 
     uint8_t mask = p->adapt;
-    uint8_t amort = p->amortise;
+    const uint8_t amort = p->amortise;
     if (amort) {
-        /* q every step; m and v on even steps, r on odd steps, each with 2·dt so
-         * the integrated law is the same over two periods (first-order). */
-        mask &= p->phase ? 0x09 : 0x07;
-        p->phase ^= 1u;
+        /* q every period; m, v, r round-robin, one per period, each with
+         * RB_SLOTS·dt: the same adaptive ODE sampled at 1/RB_SLOTS the rate. */
+        static const uint8_t slot_mask[RB_SLOTS] = {0x03, 0x05, 0x09};
+        mask &= slot_mask[p->phase];
+        p->phase = (uint8_t)(p->phase + 1u == RB_SLOTS ? 0u : p->phase + 1u);
     }
     if (mask == 0) return -(yf + ur);
 
-    /* Gradients (Q6.9): G_m = ∂y/∂m = 2bψ·d/v, G_v = ∂y/∂v = G_m·d,
-     * h = ∂y/∂x_r = b·q_i - G_m so that ∂y/∂r = h·y(N-1). Norms in Q.10. */
-    RB_MARK(3);
-    uint32_t nm = 0, nv = 0, nh = 0;
-    if (mask & 0x0E) {
-        const int16_t *dp = S->d, *wp = &p->w[0][0];
-        int16_t *gmp = S->gm, *gvp = S->gv, *ghp = S->gh;
-        for (uint8_t i = 0; i < NI; ++i) {
-            const int16_t *ap = S->a, *bp = S->b;
-            const int32_t *qp = &p->q[0][1 + i];
-            for (uint8_t k = 0; k < NF; ++k) {
-                int16_t dd = *dp++, w = *wp++;
-                int16_t pp = fx_mulsh(*ap++, dd, 11); /* 2bψd, Q5.10 */
-                int16_t g1 = fx_mulsh(pp, w, 10);    /* Q6.9 */
-                *gmp++ = g1;
-                nm += (uint32_t)fx_mul(g1, g1) >> 8;
-                if (mask & 4u) {
-                    int16_t g2 = fx_mulsh(fx_mulsh(pp, dd, 12), w, 10); /* 2bψd²/v */
-                    *gvp++ = g2;
-                    nv += (uint32_t)fx_mul(g2, g2) >> 8;
-                }
-                if (mask & 8u) {
-                    int16_t g3 = fx_sub_sat16(fx_mulhi(*bp, fx_hi16(*qp)), g1);
-                    *ghp++ = g3;
-                    nh += (uint32_t)fx_mul(g3, g3) >> 8;
-                }
-                ++bp;
-                qp += 3;
-            }
-        }
-    }
-
     /* Variable learning rates η_s = μ_s/(ε + ‖Q_s‖²) (regularised eq. 48) and
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²). */
+    RB_MARK(3);
+    /* Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
+    const int16_t *w = &p->w[0][0];
+    uint32_t nm = 0, nv = 0, nh = 0;
+    if (mask & 0x0Au) nm = rb_grad_m(S, w);
+    if (mask & 0x04u) nv = rb_grad_v(S, w);
+    if (mask & 0x08u) nh = rb_grad_h(S, p->q);
     RB_MARK(4);
     const uint8_t neg = e2 < 0.0f;
     const fx_pf_t eps = fx_pf_from_float(p->eps);
     fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
     if (mask & 1u) {
         uint32_t nq = 0;
-        const int16_t *bp = S->b, *b0 = S->bx, *b1 = S->bx + NF;
         for (uint8_t k = 0; k < NF; ++k) {
-            int16_t bk = *bp++, g0 = *b0++, g1 = *b1++;
+            int16_t bk = S->b[k], g0 = S->bx[k], g1 = S->bx[k + NF];
             nq += (uint16_t)((uint16_t)fx_mulhi(bk, bk) >> 4) + (uint16_t)fx_mulhi(g0, g0) +
                   (uint16_t)fx_mulhi(g1, g1);
         }
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[0])), eps, nq, -10);
         if (g.m != 0 && g.e >= -16) g = (fx_pf_t){32768u, -16}; /* q-rate ≤ 0.5 */
         rb_rate_t gb = rb_rate(g, neg, 11, 0), gx = rb_rate(g, neg, 13, 0);
-        if (gb.m != 0 || gx.m != 0) {
-            int32_t *qp = &p->q[0][0];
-            const int16_t *b0p = S->bx, *b1p = S->bx + NF;
-            bp = S->b;
-            for (uint8_t k = 0; k < NF; ++k) {
-                qp[0] = clamp32(add_sat(qp[0], rb_delta(gb, *bp++)), -Q_MAX, Q_MAX);
-                qp[1] = clamp32(add_sat(qp[1], rb_delta(gx, *b0p++)), -Q_MAX, Q_MAX);
-                qp[2] = clamp32(add_sat(qp[2], rb_delta(gx, *b1p++)), -Q_MAX, Q_MAX);
-                qp += 3;
-            }
+        if (gb.m != 0) rb_apply(&p->q[0][0], S->b, NF, 3, gb, Q_HI);
+        if (gx.m != 0) {
+            rb_apply(&p->q[0][1], S->bx, NF, 3, gx, Q_HI);
+            rb_apply(&p->q[0][2], S->bx + NF, NF, 3, gx, Q_HI);
         }
     }
     RB_MARK(5);
-    if (amort) dte2.e++; /* m, v, r: 2·dt on their alternate steps */
+    if (amort) dte2 = fx_pf_mul(dte2, rb_slots_pf);
     if (mask & 2u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[1])), eps, nm, -10);
-        rb_apply(&p->m[0][0], S->gm, NI * NF, rb_rate(g, neg, 20, 1), -M_MAX, M_MAX);
+        rb_rate_t gr = rb_rate(g, neg, 20, 1);
+        if (gr.m != 0) rb_apply(&p->m[0][0], S->gm, NI * NF, 1, gr, M_HI);
     }
     if (mask & 4u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, nv, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0) {
-            const int32_t vmin = (int32_t)(p->v_floor * A_ST);
-            int32_t *vp = &p->v[0][0];
-            int16_t *wp = &p->w[0][0];
-            const int16_t *gvp = S->gv;
-            for (uint8_t j = 0; j < NI * NF; ++j, ++vp, ++wp) {
-                int32_t vn = clamp32(add_sat(*vp, rb_delta(gr, *gvp++)), vmin, V_MAX);
-                if (vn == *vp) continue; /* v and hence w unchanged */
-                *vp = vn;
-                /* w = 1/v from the table reciprocal (≤ 1 LSB of Q6.9, ~130 cycles):
-                 * exact after every change, so an unchanged v needs no work. */
-                *wp = recip_w_fx(vn);
-            }
-        }
+        if (gr.m != 0)
+            rb_apply_v(&p->v[0][0], &p->w[0][0], S->gv, gr, rb_v_lo(p));
     }
     RB_MARK(6);
     if ((mask & 8u) && yp != 0) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
         uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
         fx_pf_t py = fx_pf_from_u32(ay);
-        py.e = (int16_t)(py.e - 8); /* Q7.8 */
+        py.e = (int16_t)(py.e - 11); /* Q4.11 */
         fx_pf_t nr = fx_pf_from_u32(nh);
         nr.e = (int16_t)(nr.e - 10);
         fx_pf_t den = fx_pf_add(eps, fx_pf_mul(nr, fx_pf_mul(py, py)));
         fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
         fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
-        rb_apply(&p->r[0][0], S->gh, NI * NF, rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1), -R_MAX,
-                 R_MAX);
+        rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
+        if (gr.m != 0) rb_apply(&p->r[0][0], S->gh, NI * NF, 1, gr, R_HI);
     }
     /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
      * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
@@ -458,7 +533,7 @@ void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float
             v[i * NF + k] = (float)p->v[i][k] / A_ST;
             r[i * NF + k] = (float)p->r[i][k] / R_ST;
         }
-    *y_prev = (float)p->y_prev / 256.0f;
+    *y_prev = (float)p->y_prev / 2048.0f;
 }
 
 void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, const float *r,
@@ -471,9 +546,9 @@ void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, con
     for (uint8_t i = 0; i < NI; ++i)
         for (uint8_t k = 0; k < NF; ++k) {
             p->m[i][k] = clamp32((int32_t)(m[i * NF + k] * A_ST), -M_MAX, M_MAX);
-            p->v[i][k] = clamp32((int32_t)(v[i * NF + k] * A_ST), (int32_t)(p->v_floor * A_ST), V_MAX);
+            p->v[i][k] = clamp32((int32_t)(v[i * NF + k] * A_ST), (int32_t)rb_v_lo(p) << 16, V_MAX);
             p->r[i][k] = clamp32((int32_t)(r[i * NF + k] * R_ST), -R_MAX, R_MAX);
             p->w[i][k] = recip_w(p->v[i][k]);
         }
-    p->y_prev = fx_from_float(y_prev, 256.0f);
+    p->y_prev = fx_from_float(y_prev, 2048.0f);
 }

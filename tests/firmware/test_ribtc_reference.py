@@ -12,6 +12,7 @@ the C step agrees within 1 % of the reference step's norm plus 8 storage LSB
 from __future__ import annotations
 
 import ctypes
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -73,10 +74,13 @@ def _get(lib: ctypes.CDLL, buf: ctypes.Array) -> RibtcParams:
     )
 
 
-def _controller(lib: ctypes.CDLL, p: RibtcParams, adapt: int) -> ctypes.Array:
+def _controller(lib: ctypes.CDLL, p: RibtcParams, adapt: int, amortise: int = 0) -> ctypes.Array:
+    """A RIBTC with the simulation set's constants (k1, δ, U = 1, as RibtcParams)."""
     buf = ctypes.create_string_buffer(lib.ctl_sizeof())
     lib.ctl_init(buf, CTL_RIBTC)
+    assert lib.ctl_set_param(buf, 8, 0.0) == 0  # the firmware default is the experimental set
     assert lib.ctl_set_param(buf, 9, float(adapt)) == 0
+    assert lib.ctl_set_param(buf, 10, float(amortise)) == 0
     lib.ctl_ribtc_set(buf, _arr(p.q), _arr(p.m), _arr(p.v), _arr(p.r), p.y_prev)
     return buf
 
@@ -115,14 +119,36 @@ def test_single_adaptation_step_matches_reference(lib: ctypes.CDLL, seed: int) -
     lib.ctl_step(buf, ctypes.byref(Meas(0.02, 0.1, 0.0)))
     after = _get(lib, buf)
     ref = step(before, 0.02, 0.1).params
-    lsb = {"q": 2.0**-26, "m": 2.0**-29, "v": 2.0**-29, "r": 2.0**-34}
-    for name, one in lsb.items():
-        d_c = getattr(after, name) - getattr(before, name)
-        d_ref = getattr(ref, name) - getattr(before, name)
-        assert np.linalg.norm(d_ref) > 0.0, name  # the law must actually move
-        err = np.linalg.norm(d_c - d_ref)
-        assert err <= STEP_REL_TOL * np.linalg.norm(d_ref) + 8 * one * np.sqrt(d_ref.size), (
-            name,
-            err,
-            np.linalg.norm(d_ref),
-        )
+    for name in LSB:
+        _assert_step_close(name, before, after, ref)
+
+
+LSB = {"q": 2.0**-26, "m": 2.0**-29, "v": 2.0**-29, "r": 2.0**-34}
+
+
+def _assert_step_close(
+    name: str, before: RibtcParams, after: RibtcParams, ref: RibtcParams
+) -> None:
+    d_c = getattr(after, name) - getattr(before, name)
+    d_ref = getattr(ref, name) - getattr(before, name)
+    assert np.linalg.norm(d_ref) > 0.0, name  # the law must actually move
+    err = np.linalg.norm(d_c - d_ref)
+    tol = STEP_REL_TOL * np.linalg.norm(d_ref) + 8 * LSB[name] * np.sqrt(d_ref.size)
+    assert err <= tol, (name, err, np.linalg.norm(d_ref))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_amortised_slots_match_reference_with_longer_step(lib: ctypes.CDLL, seed: int) -> None:
+    """Amortised (the default): q every period with dt; m, v, r one per period in
+    that order, each with 3·dt; the other two stay put."""
+    buf = _controller(lib, _perturbed(seed), adapt=15, amortise=1)
+    meas = [(0.02, 0.1), (-0.015, 0.2), (0.01, -0.3)]
+    for slot, (theta, theta_dot) in zip(("m", "v", "r"), meas, strict=True):
+        before = _get(lib, buf)
+        lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        after = _get(lib, buf)
+        _assert_step_close("q", before, after, step(before, theta, theta_dot).params)
+        long = replace(before, dt=3 * before.dt)
+        _assert_step_close(slot, before, after, step(long, theta, theta_dot).params)
+        for other in {"m", "v", "r"} - {slot}:
+            assert np.array_equal(getattr(after, other), getattr(before, other)), (slot, other)
