@@ -59,6 +59,7 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await app.state.mqtt.start()  # no-op without HIL_MQTT_URL
         task = asyncio.create_task(_sweeper(app)) if background else None
         try:
             yield
@@ -67,6 +68,7 @@ def create_app(
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
+            await app.state.mqtt.stop()
             engine.dispose()
 
     app = FastAPI(
@@ -84,6 +86,9 @@ def create_app(
     app.state.engine = engine
     app.state.sessions = sessions
     app.state.service = service
+    from api import mqtt_bridge
+
+    mqtt_bridge.install(app, settings.mqtt_url)
 
     @app.exception_handler(DefinitionError)
     async def _definition_error(_req: Request, exc: DefinitionError) -> JSONResponse:
@@ -100,6 +105,9 @@ def create_app(
     from api.routes import router
 
     app.include_router(router)
+    from api.metrics import router as metrics_router
+
+    app.include_router(metrics_router)
     return app
 
 

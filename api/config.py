@@ -30,6 +30,7 @@ class Settings(BaseModel):
     max_error_retries: int = Field(2, ge=0)  # `error` runs re-queued up to this many times
     offline_after_s: float = Field(60.0, gt=0)  # a rig unseen this long is `offline`
     sweep_interval_s: float = Field(1.0, gt=0)  # lease expiry + schedules
+    mqtt_url: str | None = None  # HIL_MQTT_URL: events, wake-ups, presence (docs/mqtt.md)
     limits: Limits = Limits()
 
     @property
@@ -48,6 +49,8 @@ class Settings(BaseModel):
         data: dict[str, object] = {"data_dir": Path(env.get("HIL_DATA_DIR", "data"))}
         if env.get("HIL_DATABASE_URL"):
             data["database_url"] = env["HIL_DATABASE_URL"]
+        if env.get("HIL_MQTT_URL"):
+            data["mqtt_url"] = env["HIL_MQTT_URL"]
         for key, name in (
             ("lease_s", "HIL_LEASE_SECONDS"),
             ("run_timeout_s", "HIL_RUN_TIMEOUT_SECONDS"),

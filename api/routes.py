@@ -122,6 +122,8 @@ def _rig_out(session: Session, rig: Rig, svc: Service) -> RigOut:
         state = "maintenance"
     elif cur is not None:
         state = "busy"
+    elif (rig.agent_info or {}).get("presence") == "lost":  # its agent's MQTT will
+        state = "lost"
     elif (
         rig.last_seen_at is None
         or (now - rig.last_seen_at).total_seconds() > svc.settings.offline_after_s

@@ -11,7 +11,7 @@ from api.auth import Role
 
 Backend = Literal["native", "virtual", "serial"]
 Mode = Literal["lockstep", "realtime"]
-RigState = Literal["idle", "busy", "offline", "maintenance"]
+RigState = Literal["idle", "busy", "offline", "maintenance", "lost"]
 RunState = Literal["queued", "running", "passed", "failed", "error", "aborted", "interrupted"]
 CampaignState = Literal["queued", "running", "finished", "cancelled"]
 TERMINAL_RUN_STATES: frozenset[str] = frozenset(
