@@ -1,8 +1,11 @@
 """Controller names and per-law parameter names → firmware `ctl_set_param` indices.
 
 The firmware is the one source of truth: `firmware/control/param_names.c` exports
-`ctl_param_name(id, index)` and `controller.h`'s `ctl_name(id)`; this module reads both
-from the host build `firmware/build/libbicycle_core.so` with ctypes, once.
+`ctl_param_name(id, index)` and `controller.h`'s `ctl_name(id)`, and
+`firmware/runtime/param_names.c` exports `rt_param_name(index)` — the runtime's own
+measurement-stage settings (fusion, wheel speed, momentum management), common to every
+law and sent the same way; this module reads them from the host build
+`firmware/build/libbicycle_core.so` with ctypes, once.
 `BICYCLE_CORE_LIB` points at another build of the library.
 """
 
@@ -53,6 +56,19 @@ def _load(path: str) -> dict[str, ControllerInfo]:
     cname = lib.ctl_name
     cname.argtypes = [ctypes.c_int]
     cname.restype = ctypes.c_char_p
+    try:
+        rname = lib.rt_param_name
+    except AttributeError:
+        raise RuntimeError(
+            f"{p} has no rt_param_name(): rebuild it (make -C firmware host)"
+        ) from None
+    rname.argtypes = [ctypes.c_uint8]
+    rname.restype = ctypes.c_char_p
+    common: dict[str, int] = {}  # the runtime's settings, common to every law
+    for idx in range(256):
+        raw = rname(idx)
+        if raw is not None:
+            common[raw.decode()] = idx
     out: dict[str, ControllerInfo] = {}
     for cid in range(CTL_COUNT):
         name = cname(cid).decode()
@@ -66,6 +82,10 @@ def _load(path: str) -> dict[str, ControllerInfo]:
                 if pn in params:
                     raise RuntimeError(f"{p}: {name} names two indices {pn!r}")
                 params[pn] = idx
+        for pn, idx in common.items():
+            if pn in params or idx in params.values():
+                raise RuntimeError(f"{p}: {name} and the runtime both claim {pn!r}/#{idx}")
+            params[pn] = idx
         out[name] = ControllerInfo(id=cid, name=name, params=params)
     if cname(CTL_COUNT).decode() != "?":
         raise RuntimeError(f"{p}: more than {CTL_COUNT} controllers; update CTL_COUNT")

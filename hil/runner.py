@@ -97,10 +97,6 @@ def run_scenario(
     sc = _with_controller(sc, controller)
     if seed is not None:
         sc = sc.with_overrides([f"seed={int(seed)}"])
-    if sc.plant.variant != "rig":
-        raise ValueError(
-            "plant.variant: the firmware back-ends command duties; use the 'rig' variant"
-        )
     run_id = make_run_id(sc, backend, mode)
     run_dir = Path(out_dir) / run_id
     meta: dict[str, Any] = {

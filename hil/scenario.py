@@ -106,6 +106,12 @@ CONTROLLER_PARAM_UNITS: dict[str, str] = {
     "a_dth": "rad/s",
     "th_s": "rad",
     "dth_s": "rad/s",
+    # the runtime's measurement stage (firmware/runtime/estimator.h)
+    "fuse_wc": "rad/s",
+    "fuse_ki": "1/s**2",
+    "wheel_tf": "s",
+    "mm_ref_max": "rad",
+    "incl_tau": "s",
 }
 
 
@@ -288,6 +294,9 @@ class ControllerSpec(_Model):
     params: dict[str, float] = Field(default_factory=dict)
     # RIBTC only: which of the paper's initial-value lists (firmware parameter `set`).
     initial_values: Literal["simulation", "experimental"] | None = None
+    # The firmware supervisor's lean limit (CONFIG SET_LEAN_LIMIT); None keeps the
+    # firmware's default (15°). The paper's simulation cases start beyond it.
+    lean_limit: Angle | None = Field(None, gt=0, le=math.pi / 2)
 
     @field_validator("name")
     @classmethod

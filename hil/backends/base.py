@@ -114,7 +114,7 @@ class RigConfig(BaseModel):
             controller=spec.name,
             controller_id=spec.id,
             params=tuple(spec.param_settings()),
-            lean_limit=lean_limit,
+            lean_limit=lean_limit if lean_limit is not None else spec.lean_limit,
             theta_ref=scenario.theta_ref(0.0),
             x_ref=scenario.x_ref(0.0),
         )

@@ -28,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hil.protocol import SENSOR_X_REF_VALID, Actuator, Sensor, Status, StreamDecoder, encode
 from hil.trace import COLUMN_NAMES
-from plant_emulator import PlantState, SensorReadings
+from plant_emulator import Plant, PlantState, SensorReadings
 
 PWM_MAX = 255  # RT_PWM_MAX: 8-bit compare register
 SEQ_MOD = 1 << 16
@@ -74,16 +74,26 @@ class DutyHold:
 
     Call `receive(actuator)` for every ACTUATOR of tick k as it arrives, then
     `advance()` at the tick boundary; `lean`, `drive` are the duties for the tick that
-    is about to be integrated."""
+    is about to be integrated, `tau` the law's torque command held with them."""
 
-    __slots__ = ("_pending", "drive", "drive_count", "lean", "lean_count")
+    __slots__ = ("_pending", "drive", "drive_count", "lean", "lean_count", "tau")
 
     def __init__(self) -> None:
         self.lean = 0.0
         self.drive = 0.0
+        self.tau = 0.0
         self.lean_count = 0
         self.drive_count = 0
         self._pending: Actuator | None = None
+
+    def apply(self, plant: Plant) -> PlantState:
+        """Integrate one period with the held command. The `rig` plant takes the duty
+        (through its motor and H-bridge model); the `paper` variant — the paper's eq. 5
+        with no actuator — takes the law's torque command itself, as the paper's
+        simulations did."""
+        if plant.variant == "paper":
+            return plant.step_torque(self.tau, self.drive)
+        return plant.step(self.lean, self.drive)
 
     def receive(self, a: Actuator) -> None:
         self._pending = a
@@ -94,6 +104,7 @@ class DutyHold:
             self.lean_count, self.drive_count = a.duty_lean, a.duty_drive
             self.lean = duty_from_count(a.duty_lean)
             self.drive = duty_from_count(a.duty_drive)
+            self.tau = a.tau
             self._pending = None
 
 

@@ -82,8 +82,6 @@ def run_lockstep(
     Arms the rig first (after `prime`) unless `arm` is False, disarms at the end.
     `stop_on_fall`: end the run at the first tick the robot lies down (the state is
     terminal; like the real-time loop, `meta["stopped"]` says why the run ended)."""
-    if plant.variant != "rig":
-        raise ValueError("plant: the firmware commands duties; use the 'rig' plant variant")
     if ticks < 0:
         raise ValueError(f"ticks: {ticks} < 0")
     builder = TraceBuilder(capacity=max(ticks, 1))
@@ -187,7 +185,7 @@ def run_lockstep(
             prev_pwm, prev_last = io.pwm, last if last is not None else prev_last
 
             duty_lean, duty_drive = hold.lean, hold.drive
-            end = plant.step(duty_lean, duty_drive)
+            end = hold.apply(plant)
             hold.advance()
             rec = TickRecord(
                 start=start,

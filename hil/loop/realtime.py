@@ -154,8 +154,6 @@ def run_realtime(
     The loop arms the firmware itself (see the module docstring) and disarms it at the end.
     """
     opt = options or RealtimeOptions()
-    if scenario.plant.variant != "rig":
-        raise ValueError("plant.variant: the HIL loops drive duties; use the 'rig' variant")
     plant = plant if plant is not None else scenario.make_plant()
     total = scenario.ticks if ticks is None else ticks
     if total < 1:
@@ -321,7 +319,7 @@ def run_realtime(
                     builder.append_row(row(pending))
                     if tele is not None:
                         tele.offer(k, pending)
-                end = plant.step(hold.lean, hold.drive)
+                end = hold.apply(plant)
                 late = tick.lateness_s
                 for b in LATE_BINS_S:
                     if late > b:

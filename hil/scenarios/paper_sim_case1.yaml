@@ -6,7 +6,14 @@ sensors: {profile: ideal}
 initial: {theta: 0.3141592653589793}
 duration: "5 s"
 # The paper's simulation has no actuator limit: lift the law's clamp to its maximum.
-controller: {name: ribtc, initial_values: simulation, params: {tau_max: "100 N*m"}}
+# The paper's model has no sensor dynamics and no flywheel: the firmware's measurement
+# stage passes the ideal readings through (fuse_wc 0), and its supervisor's lean limit
+# is opened past the pi/10 start.
+controller:
+  name: ribtc
+  initial_values: simulation
+  lean_limit: "45 deg"
+  params: {tau_max: "100 N*m", fuse_wc: 0}
 seed: 11
 metrics: {settle_band: "1 deg"}
 criteria:

@@ -5,7 +5,14 @@ plant: {variant: paper}
 sensors: {profile: ideal}
 initial: {theta: 0.3141592653589793}
 duration: "5 s"
-controller: {name: ribtc, initial_values: experimental, params: {tau_max: "100 N*m"}}
+# The paper's model has no sensor dynamics and no flywheel: the firmware's measurement
+# stage passes the ideal readings through (fuse_wc 0), and its supervisor's lean limit
+# is opened past the pi/10 start.
+controller:
+  name: ribtc
+  initial_values: experimental
+  lean_limit: "45 deg"
+  params: {tau_max: "100 N*m", fuse_wc: 0}
 seed: 12
 metrics: {settle_band: "1 deg"}
 criteria:

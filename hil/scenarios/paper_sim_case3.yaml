@@ -10,7 +10,14 @@ duration: "15 s"
 events:
   - {kind: state_jump, start: "5 s", d_theta: 0.1}
   - {kind: input_disturbance, start: "10 s", value: "300 N*m", duration: 0}
-controller: {name: ribtc, initial_values: simulation, params: {tau_max: "100 N*m"}}
+# The paper's model has no sensor dynamics and no flywheel: the firmware's measurement
+# stage passes the ideal readings through (fuse_wc 0), and its supervisor's lean limit
+# is opened past the pi/10 start.
+controller:
+  name: ribtc
+  initial_values: simulation
+  lean_limit: "45 deg"
+  params: {tau_max: "100 N*m", fuse_wc: 0}
 seed: 13
 metrics: {settle_band: "1 deg", recovery_band: "0.5 deg"}
 criteria:

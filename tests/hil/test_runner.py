@@ -6,6 +6,7 @@ import json
 import os
 import signal
 
+import numpy as np
 import pytest
 
 from hil.backends import DEFAULT_ELF
@@ -91,11 +92,21 @@ def test_killed_harness_is_an_error_and_keeps_the_partial_trace(tmp_path) -> Non
     assert "harness" in tr.meta["error"]
 
 
-def test_bad_backend_and_variant_are_named(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_bad_backend_is_named(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError, match="backend"):
         run_scenario("balance", backend="nope", out_dir=tmp_path, overrides=SHORT)
-    with pytest.raises(ValueError, match=r"plant\.variant"):
-        run_scenario("paper_sim_case1", backend="native", out_dir=tmp_path)
+
+
+def test_paper_variant_is_driven_by_the_laws_torque(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # The paper's model takes the torque command itself (ACTUATOR.tau), unlimited by a
+    # motor: from pi/10 the law asks for far more than the rig's 5.6 N·m.
+    rec = run_scenario(
+        "paper_sim_case1", backend="native", out_dir=tmp_path, overrides=["duration=0.3"]
+    )
+    assert rec.verdict.outcome != "error", rec.verdict.error
+    tr = Trace.load(rec.trace_dir)
+    assert float(np.max(np.abs(tr["tau_wheel"]))) > 20.0
+    assert tr["theta"][-1] < tr["theta"][0]  # pushed back towards upright
 
 
 # -- end to end through the firmware image ------------------------------------------------
