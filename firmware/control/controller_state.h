@@ -23,11 +23,16 @@ typedef struct {
     float a_th, a_dth;                 /* outer centres, rad and rad/s (centres -a, 0, a) */
     float kp, kd;                      /* small-signal slope the singletons are built for */
     float out[CTL_FZ_N][CTL_FZ_N];     /* singleton consequents, N·m */
+    /* fixed-point copies for the step (control/fuzzy.c), rebuilt on every set */
+    float s_th, s_dth;                 /* 4096/a: input -> Q12 multiples of the width */
+    int16_t out_q[CTL_FZ_N][CTL_FZ_N]; /* singletons, N·m·2^7 */
 } ctl_fuzzy_t;
 
 typedef struct {
     float a_th, a_dth;                 /* as ctl_fuzzy_t */
     float p[CTL_FZ_N], d[CTL_FZ_N];    /* rule i,j: u = p[i]·e + d[j]·θ̇ (centre index 1) */
+    float s_th, s_dth;                 /* as ctl_fuzzy_t */
+    int32_t p_q[CTL_FZ_N], d_q[CTL_FZ_N]; /* gains ·2^8 */
 } ctl_tsfuzzy_t;
 
 #define CTL_EL_H 4

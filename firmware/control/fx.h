@@ -201,6 +201,37 @@ int32_t fx_pf_to_i32(fx_pf_t a, int16_t sh);
 /* exp(-x) for float x >= 0 through the same table (x < 0 is treated as 0). */
 float fx_expf_neg(float x);
 
+/* int16 x uint16 -> int32, exact (avr-gcc 5.4 calls the 32x32 __mulsi3 for this
+ * product written in C, ~70 cycles with its setup). Inline on the AVR like fx_mul. */
+static inline int32_t fx_mulsu_c(int16_t a, uint16_t b) { return (int32_t)a * (int32_t)b; }
+#ifdef __AVR__
+static inline int32_t fx_mulsu(int16_t a, uint16_t b)
+{
+    int32_t r;
+    uint8_t z;
+    __asm__("clr   %1\n\t"
+            "mulsu %B2, %B3\n\t" /* aH·bH, signed x unsigned */
+            "movw  %C0, r0\n\t"
+            "mul   %A2, %A3\n\t" /* aL·bL */
+            "movw  %A0, r0\n\t"
+            "mulsu %B2, %A3\n\t" /* aH·bL; C = sign of the partial product */
+            "sbc   %D0, %1\n\t"
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "mul   %A2, %B3\n\t" /* aL·bH, unsigned */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "clr   __zero_reg__"
+            : "=&r"(r), "=&r"(z)
+            : "a"(a), "a"(b));
+    return r;
+}
+#else
+static inline int32_t fx_mulsu(int16_t a, uint16_t b) { return fx_mulsu_c(a, b); }
+#endif
+
 /* ---- constant coefficients for int32 states (runtime measurement stage, drive loop,
  * duty map). A coefficient k in [0, 1] is c·2^-(16+sh), c < 2^16, 0 <= sh <= 15, chosen
  * on CONFIG by fx_coef_from_float (the only float work); sh = FX_COEF_ONE marks k = 1
@@ -219,8 +250,8 @@ static inline int32_t fx_coef_mul(int32_t a, fx_coef_t k)
     if (k.sh == FX_COEF_ONE) return a;
     /* a·c = ah·c·2^16 + al·c; floor(a·c / 2^16) = ah·c + floor(al·c / 2^16). The
      * signed·unsigned high product is within int32 for any a, c. */
-    int32_t hi = (int32_t)(int16_t)(a >> 16) * (int32_t)k.c;
-    uint32_t lo = (uint32_t)(uint16_t)a * k.c;
+    int32_t hi = fx_mulsu((int16_t)(a >> 16), k.c);
+    uint32_t lo = fx_umul((uint16_t)a, k.c);
     int32_t s = hi + (int32_t)(uint16_t)(lo >> 16);
     uint8_t n = k.sh;
     if (n == 0) return s + (int32_t)((uint16_t)lo >> 15); /* round on the dropped half */

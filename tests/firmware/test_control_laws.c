@@ -293,6 +293,64 @@ static void test_duty_map_and_drive_loop(void **st)
     assert_true(fabsf(x - 1.0f) < 0.02f);
 }
 
+/* The fixed-point fuzzy laws against their float definitions (libm exp, exact weighted
+ * average over the 9 rules): same grid, same rule tables, 2 000 seeded inputs across
+ * and beyond the grid. Error sources: input to Q12 (1/4096 width), exp table (≤ 2 LSB
+ * of Q15), singletons in N·m/128, table reciprocal 2^-14. */
+static float fz_mu(float x, float a, int i)
+{
+    float z = (x - a * (float)(i - 1)) / a;
+    return expf(-z * z);
+}
+
+static void test_fuzzy_laws_match_float_definition(void **st)
+{
+    (void)st;
+    ctl_t f, t;
+    ctl_init(&f, CTL_FUZZY);
+    ctl_init(&t, CTL_TSFUZZY);
+    lcg_state = 99u;
+    float worst_f = 0.0f, worst_t = 0.0f;
+    for (int n = 0; n < 2000; ++n) {
+        float span = n < 1000 ? 1.0f : 4.0f;
+        ctl_meas_t m = {urand(0.08f * span), urand(0.8f * span), urand(0.01f)};
+        float e = m.theta - m.theta_ref;
+        double num_f = 0, num_t = 0, den = 0;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) {
+                double w = (double)fz_mu(e, f.u.fuzzy.a_th, i) * fz_mu(m.theta_dot, f.u.fuzzy.a_dth, j);
+                num_f += w * f.u.fuzzy.out[i][j];
+                num_t += w * (t.u.tsfuzzy.p[i] * e + t.u.tsfuzzy.d[j] * m.theta_dot);
+                den += w;
+            }
+        /* Near the laws' fallback threshold (Σμ·Σν = 1e-6) the exp table's cut at
+         * exp(−16) decides which side a case falls on: not a precision question. */
+        if (den > 1e-8 && den < 1e-4) continue;
+        float ref_f, ref_t;
+        if (den <= 1e-6) { /* both laws' documented fallbacks */
+            ref_f = f.u.fuzzy.kp * e + f.u.fuzzy.kd * m.theta_dot;
+            ref_t = t.u.tsfuzzy.p[0] * e + t.u.tsfuzzy.d[0] * m.theta_dot;
+        } else {
+            ref_f = (float)(num_f / den);
+            ref_t = (float)(num_t / den);
+        }
+        float lim = CTL_TAU_MAX_DEFAULT;
+        ref_f = ref_f > lim ? lim : (ref_f < -lim ? -lim : ref_f);
+        ref_t = ref_t > lim ? lim : (ref_t < -lim ? -lim : ref_t);
+        float df = fabsf(ctl_step(&f, &m) - ref_f), dt = fabsf(ctl_step(&t, &m) - ref_t);
+        /* far outside the grid every weight is a few LSB of Q15: a coarser bound */
+        if (n >= 1000) {
+            df *= 0.5f;
+            dt *= 0.5f;
+        }
+        if (df > worst_f) worst_f = df;
+        if (dt > worst_t) worst_t = dt;
+    }
+    /* 0.03 N·m is 1/4 of one duty LSB of the default map (0.117 N·m); 0.06 beyond */
+    assert_true(worst_f < 0.03f);
+    assert_true(worst_t < 0.03f);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -308,6 +366,7 @@ int main(void)
         cmocka_unit_test(test_nonfinite_measurement_gives_zero_and_keeps_state),
         cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
         cmocka_unit_test(test_duty_map_and_drive_loop),
+        cmocka_unit_test(test_fuzzy_laws_match_float_definition),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
