@@ -108,6 +108,10 @@ def create_app(
     from api.metrics import router as metrics_router
 
     app.include_router(metrics_router)
+
+    from api.dashboard import router as dashboard_router
+
+    app.include_router(dashboard_router)
     return app
 
 
