@@ -129,7 +129,7 @@ class TelemetryRelay:
             settings, run_id, every=1, batch_period=batch_period, buffer=5000
         )
         self.overrun = 0  # lost in the ring (the relay fell behind the loop)
-        self._n = 0
+        self._n = 0  # samples read (overrun ones included: their ticks went by)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -144,8 +144,15 @@ class TelemetryRelay:
     def _pump(self) -> None:
         rows, lost = self.ring.read()
         self.overrun += lost
+        self._n += lost
+        if not rows:
+            return
+        # The loop set its decimation before its first sample; batches carry it, and
+        # the n-th sample is the loop's tick n*every, which the publisher then takes.
+        every = self.ring.every
+        self.publisher.every = every
         for r in rows:
-            self.publisher.offer(self._n, r)
+            self.publisher.offer(self._n * every, r)
             self._n += 1
 
     def _main(self) -> None:
