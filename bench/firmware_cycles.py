@@ -9,7 +9,14 @@ Timer1 runs at prescaler 8, so figures are multiples of 8 cycles (resolution 8).
 With --profile it runs the -DRB_PROFILE build instead and adds, per RIBTC run, the
 max cycles of each phase of ribtc_step (rows "<run>_phase<i>", see ribtc.c RB_MARK).
 
-Usage: .venv/bin/python bench/firmware_cycles.py [--no-build] [--profile]
+With --whole [LAW ...] it then runs the real image firmware/build/bicycle_fw.elf in
+the virtual Mega (lockstep, scenario "balance", via `hil run`) and prints per law the
+whole-period compute cycles the firmware reports in its ACTUATOR frames (from the
+Timer1 tick to the duties written: wake-up, receive handling still running at the
+tick, sensor read, measurement stage, law, duty map, drive loop), its fraction of
+24 000, and the deadline misses.
+
+Usage: .venv/bin/python bench/firmware_cycles.py [--no-build] [--profile] [--whole [LAW ...]]
 """
 
 from __future__ import annotations
@@ -48,10 +55,67 @@ def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
     return steps, meta
 
 
+WHOLE_LAWS = ("pid", "fuzzy", "tsfuzzy", "elman", "ribtc")
+
+
+def whole_period(laws: tuple[str, ...], scenario: str) -> int:
+    """The real image (firmware/build/bicycle_fw.elf) in the virtual Mega, lockstep:
+    per law, the ACTUATOR frames' compute cycles (tick to duties written, hal/main.c)
+    over a closed-loop run, and the deadline misses. One JSON line per law."""
+    rc = 0
+    for law in laws:
+        out = subprocess.run(
+            [
+                str(ROOT / ".venv" / "bin" / "hil"),
+                "run",
+                scenario,
+                "--backend",
+                "virtual",
+                "--mode",
+                "lockstep",
+                "--controller",
+                law,
+                "--json",
+                "--out",
+                str(ROOT / "firmware" / "build" / "bench" / "runs"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=900,
+            check=False,
+        )
+        try:
+            m = json.loads(out.stdout)["metrics"]
+        except (json.JSONDecodeError, KeyError):
+            print(json.dumps({"controller": law, "error": out.stderr[-300:]}))
+            rc = 1
+            continue
+        row = {
+            "controller": law,
+            "whole_period_max": m.get("fw_cycles_max"),
+            "whole_period_median": m.get("fw_cycles_median"),
+            "max_fraction_of_budget": round(m["fw_cycles_max"] / BUDGET_CYCLES, 3)
+            if m.get("fw_cycles_max") is not None
+            else None,
+            "deadline_misses": m.get("deadline_misses"),
+            "lean_rmse_deg": m.get("lean_rmse_deg"),
+            "scenario": scenario,
+        }
+        print(json.dumps(row))
+    return rc
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-build", action="store_true", help="use the existing ELF")
     ap.add_argument("--profile", action="store_true", help="per-phase RIBTC maxima")
+    ap.add_argument(
+        "--whole",
+        nargs="*",
+        metavar="LAW",
+        help="also run the real image in the virtual Mega (lockstep 'balance') for these "
+        f"laws (none given: {' '.join(WHOLE_LAWS)}) and print the whole-period cycles",
+    )
     args = ap.parse_args()
     elf = ELF_PROFILE if args.profile else ELF
     if not args.no_build:
@@ -85,7 +149,11 @@ def main() -> int:
             }
         )
     )
-    return 0 if meta.get("fx_mul_mismatch") == 0 else 1
+    rc = 0 if meta.get("fx_mul_mismatch") == 0 else 1
+    if args.whole is not None:
+        subprocess.run(["make", "-s", "-C", str(ROOT / "firmware"), "avr"], check=True)
+        rc |= whole_period(tuple(args.whole) or WHOLE_LAWS, "balance")
+    return rc
 
 
 if __name__ == "__main__":

@@ -13,6 +13,9 @@
 
 #include "control/controller.h"
 #include "control/fx.h"
+#include "runtime/actuation.h"
+#include "runtime/convert.h"
+#include "runtime/estimator.h"
 #include <avr/avr_mcu_section.h> /* simavr, via -idirafter */
 
 AVR_MCU(F_CPU, "atmega2560");
@@ -116,6 +119,47 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
 #endif
 }
 
+/* The per-period work outside the law, as rt_step does it while armed: raw counts
+ * to SI, the measurement stage, then the duty map, drive loop and quantisation. The
+ * raw counts follow the same input sequence; the flywheel encoder and the drive
+ * encoder move by a varying amount each step so every branch of the filters runs. */
+static est_t est;
+static act_t act;
+static volatile int16_t isink;
+
+static void run_overhead(void)
+{
+    est_init(&est);
+    actuation_init(&act);
+    ctl_init(&ctl, CTL_PID);
+    lcg = 12345u;
+    uint16_t fly = 65000u;
+    int32_t enc = -5;
+    for (uint16_t n = 0; n < STEPS; ++n) {
+        ctl_meas_t m;
+        input(n, &m);
+        int16_t incl = (int16_t)(m.theta * (32768.0f / RT_PI));
+        int16_t gyro = (int16_t)(m.theta_dot * (1.0f / RT_GYRO_RADS_PER_LSB));
+        fly = (uint16_t)(fly + (uint16_t)(n & 31u) * 7u);
+        enc += (int32_t)(n & 7u) - 3;
+        float tau = m.theta * 100.0f;
+        uint16_t t0 = TCNT1;
+        est_out_t e = est_step_raw(&est, incl, gyro, fly, 0.0f);
+        uint16_t tm = TCNT1;
+        act_result_t a =
+            actuation_step(&act, &ctl, tau, e.wheel_speed_q16, enc, n > 300u ? 0.5f : 0.0f);
+        uint16_t t1 = TCNT1;
+        isink = (int16_t)(a.duty_lean + a.duty_drive);
+        sink = e.meas.theta + e.meas.theta_dot + e.meas.theta_ref;
+        put_s("overhead_est_act ");
+        put_u((uint16_t)(t1 - t0));
+        put_c('\r');
+        put_s("overhead_est ");
+        put_u((uint16_t)(tm - t0));
+        put_c('\r');
+    }
+}
+
 int main(void)
 {
     TCCR1A = 0;
@@ -149,6 +193,7 @@ int main(void)
     put_s("sizeof_ctl ");
     put_u(ctl_sizeof());
     put_c('\r');
+    run_overhead();
     run("pid", CTL_PID, -1, 0, -1, 0);
     run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
     run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);

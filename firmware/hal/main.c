@@ -64,7 +64,11 @@ int main(void)
         if (now != handled) {
             uint32_t missed = now - handled - 1u;
             handled = now;
-            uint32_t start = cycles_now();
+            /* Measured from the tick itself (cycles_now() = ticks·period + TCNT1), so
+             * the figure covers the wake-up and any receive handling before this
+             * point, the sensor read, raw→SI, the measurement stage, the law, the duty
+             * map and drive loop, up to the duties in the registers. */
+            uint32_t start = now * HAL_PERIOD_CYCLES;
             rt_raw_t raw = {0, 0, 0, 0};
             uint8_t err = 0;
             if (rt_source(&rt) == PROTO_SOURCE_REAL) err = sensors_read(&raw);
