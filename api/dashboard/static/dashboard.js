@@ -510,7 +510,11 @@ async function showRegressions() {
 document.addEventListener("DOMContentLoaded", () => {
   setupToken();
   const page = document.body.dataset.page;
-  if (!token()) { flash("Enter an API token above to see the data (a viewer token reads; an operator token also starts and cancels)."); }
+  if (!token()) {
+    // Nothing to ask the API for: every data route needs a token.
+    flash("Enter an API token above to see the data (a viewer token reads; an operator token also starts and cancels).");
+    return;
+  }
   const run = (p) => p.catch((e) => { if (!(e instanceof ApiError)) flash(String(e)); });
   if (page === "overview") {
     wireCancel("#campaigns");
