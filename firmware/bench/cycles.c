@@ -89,18 +89,34 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
 #ifdef RB_PROFILE
         for (uint8_t i = 0; i < 8; ++i) rb_prof[i] = 0;
 #endif
+        /* the output phase (the command's latency in the image), then the adaptation
+         * phase the runtime runs after the ACTUATOR frame is queued */
         uint16_t t0 = TCNT1;
         float tau = ctl_step(&ctl, &m);
         uint16_t t1 = TCNT1;
+        ctl_adapt(&ctl);
+        uint16_t t2 = TCNT1;
         sink = tau;
-        put_s(name);
+        put_s(name); /* the whole law: step + adapt (counts of 8 cycles) */
         put_c(' ');
-        put_u((uint16_t)(t1 - t0)); /* counts of 8 cycles */
+        put_u((uint16_t)(t2 - t0));
         put_c('\r');
+        put_s(name);
+        put_s("_out ");
+        put_u((uint16_t)(t1 - t0));
+        put_c('\r');
+        if (id == CTL_RIBTC) {
+            put_s(name);
+            put_s("_adapt ");
+            put_u((uint16_t)(t2 - t1));
+            put_c('\r');
+        }
 #ifdef RB_PROFILE
-        /* stamps were zeroed before the step: a phase the step skipped counts nothing */
+        /* stamps were zeroed before the step: a phase the step skipped counts nothing;
+         * 3 -> 4 spans the return from ctl_step to the ctl_adapt call (not the law's) */
         if (id == CTL_RIBTC)
             for (uint8_t i = 0; i < 7; ++i) {
+                if (i == 3) continue;
                 uint16_t dt = (uint16_t)(rb_prof[i + 1] - rb_prof[i]);
                 if (rb_prof[i] && rb_prof[i + 1] && dt > pmax[i]) pmax[i] = dt;
             }
@@ -203,6 +219,8 @@ int main(void)
     run("ribtc_sim_set", CTL_RIBTC, 8, 0.0f, -1, 0);
     run("ribtc_every_period", CTL_RIBTC, 10, 0.0f, -1, 0);
     run("ribtc_sim_every_period", CTL_RIBTC, 8, 0.0f, 10, 0.0f);
+    run("ribtc_4slot", CTL_RIBTC, 10, 2.0f, -1, 0);
+    run("ribtc_sim_4slot", CTL_RIBTC, 8, 0.0f, 10, 2.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
     put_s("end\r");
     cli();

@@ -45,11 +45,19 @@ void ctl_reset(ctl_t *c)
     }
 }
 
+void ctl_adapt(ctl_t *c)
+{
+    if (c->id == CTL_RIBTC) ribtc_adapt(&c->u.ribtc);
+}
+
 float ctl_step(ctl_t *c, const ctl_meas_t *m)
 {
-    /* A non-finite sample must not reach any law's state: hold zero torque. */
-    if (!finite_fast(m->theta) || !finite_fast(m->theta_dot) || !finite_fast(m->theta_ref))
+    /* A non-finite sample must not reach any law's state: hold zero torque. The
+     * previous period's update still applies (it came from a finite sample). */
+    if (!finite_fast(m->theta) || !finite_fast(m->theta_dot) || !finite_fast(m->theta_ref)) {
+        ctl_adapt(c);
         return 0.0f;
+    }
     float tau;
     switch (c->id) {
     case CTL_PID: tau = pid_step(&c->u.pid, m); break;
@@ -70,6 +78,7 @@ int ctl_set_param(ctl_t *c, uint8_t index, float value)
         c->tau_max = value;
         return 0;
     }
+    ctl_adapt(c); /* a pending update belongs to the parameters it was computed with */
     switch (c->id) {
     case CTL_PID: return pid_set_param(&c->u.pid, index, value);
     case CTL_FUZZY: return fuzzy_set_param(&c->u.fuzzy, index, value);

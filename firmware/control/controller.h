@@ -39,8 +39,16 @@ typedef struct {
 void ctl_init(ctl_t *c, ctl_id_t id);
 /* Return to the initial (pre-adaptation) state, keeping the current parameters. */
 void ctl_reset(ctl_t *c);
-/* One control period: measurements in, flywheel torque command tau_F (N·m) out. */
+/* One control period: measurements in, flywheel torque command tau_F (N·m) out.
+ * The output phase only: an adaptive law (RIBTC) leaves this period's update of its
+ * parameters pending for ctl_adapt, so the command can leave before the update runs. */
 float ctl_step(ctl_t *c, const ctl_meas_t *m);
+/* Adaptation phase of the period whose ctl_step ran last: applies the adaptive laws
+ * (u(k) from the parameters at k, then the update to k+1, the paper's order). A no-op
+ * for the non-adaptive laws and when nothing is pending. Optional: ctl_step,
+ * ctl_set_param and ctl_reset apply (or drop, for reset) a pending update first, so a
+ * caller that never calls it gets the same results bit for bit, only later. */
+void ctl_adapt(ctl_t *c);
 /* Set parameter `index` of the active law; 0 on success, negative if the index or
  * value is invalid (value left unchanged). Indices are documented per law. */
 int ctl_set_param(ctl_t *c, uint8_t index, float value);
@@ -59,7 +67,9 @@ uint16_t ctl_sizeof(void);
 /* RIBTC network access in SI units, for tests and the ctypes reference check.
  * q: 8x3 row-major (q_k0 N·m, q_k1 N·m/rad, q_k2 N·m·s/rad); m, v, r: 2x8
  * row-major (input i = 0 for e1, 1 for e2; field k). Values are quantised to the
- * internal formats and clamped to their ranges on set; c must be a RIBTC. */
+ * internal formats and clamped to their ranges on set (which drops a pending update);
+ * get reads the network as of the last applied update (call ctl_adapt first to see
+ * the last step's); c must be a RIBTC. */
 void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float *y_prev);
 void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, const float *r,
                    float y_prev);

@@ -57,13 +57,21 @@ typedef struct {
     int16_t y_prev;                    /* y(N-1), Q7.8 N·m */
     uint8_t set;                       /* initial-value set: 0 simulation, 1 experimental */
     uint8_t adapt;                     /* bit mask of enabled laws: 1 q, 2 m, 4 v, 8 r */
-    uint8_t amortise;                  /* 1: m,v on even steps, r on odd steps (doubled dt) */
+    uint8_t amortise;                  /* 0 every period; 1: q every period, m/v/r 1 of 3 (3·dt)... */
     uint8_t phase;                     /* step parity for amortise */
     float k1, delta, kr;               /* kr = (δ²+1)/(2δ²) cached */
     float mu[4], eps;                  /* μ_q, μ_m, μ_v, μ_r; ε of η_s = μ_s/(ε+‖Q_s‖²) */
     float v_floor;                     /* rad */
     float y;                           /* last network output y, N·m (diagnostic) */
     float u_r;                         /* last robust term u_R, N·m (diagnostic) */
+    /* What ctl_step leaves for ctl_adapt (the same period's forward pass): */
+    int16_t c_d[CTL_RB_NI * CTL_RB_NF];  /* (x_r - m)/v, Q3.12 */
+    int16_t c_bx[CTL_RB_NI * CTL_RB_NF]; /* b·x_r, Q2.13 */
+    int16_t c_b[CTL_RB_NF];              /* b, Q1.15 */
+    int16_t c_a[CTL_RB_NF];              /* b·ψ, Q5.10 */
+    float c_e2;                          /* e2, rad/s */
+    int16_t c_yp;                        /* y(N-1) the step used, Q4.11 */
+    uint8_t pending;                     /* adapt mask still to apply (0: none) */
 } ctl_ribtc_t;
 
 struct ctl {

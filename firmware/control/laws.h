@@ -27,5 +27,6 @@ void ribtc_load_network(ctl_ribtc_t *p);
 void ribtc_reset(ctl_ribtc_t *p);
 int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v);
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *m);
+void ribtc_adapt(ctl_ribtc_t *p);
 
 #endif

@@ -14,6 +14,7 @@
 #include "control/fx.h"
 #include "control/laws.h"
 
+#include <stddef.h>
 #include <string.h>
 
 #ifdef RB_PROFILE /* firmware/bench only: Timer1 stamps between the phases of a step */
@@ -97,6 +98,9 @@ void ribtc_load_network(ctl_ribtc_t *p)
     }
     p->y_prev = 0;
     p->phase = 0;
+    /* the carried forward pass (c_d .. pending, the struct's tail): a reset network
+     * is a fresh one, byte for byte */
+    memset(p->c_d, 0, sizeof *p - offsetof(ctl_ribtc_t, c_d));
     p->y = p->u_r = 0.0f;
 }
 
@@ -156,8 +160,9 @@ int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
         p->adapt = (uint8_t)v;
         return 0;
     case 10:
-        if (!(v == 0.0f || v == 1.0f)) return -2;
+        if (!(v == 0.0f || v == 1.0f || v == 2.0f)) return -2;
         p->amortise = (uint8_t)v;
+        p->phase = 0; /* the slot counts differ between the modes */
         return 0;
     default:
         return -1;
@@ -174,28 +179,33 @@ int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
  * Products come from fx_mul (inline MULs on the AVR), the exp is one table read per
  * field (Π_i exp(-d²) = exp(-Σ_i d²)), and the learning-rate normalisations are
  * pseudo-float (16-bit mantissa, table reciprocal): no soft-float division. */
+/* Scratch of one call (the forward pass's x_r; the adaptation's gradients). What the
+ * adaptation needs from the forward pass lives in the state (c_d, c_b, c_bx, c_a) so
+ * ctl_adapt may run later in the period. */
 typedef struct {
-    uint32_t s[NF];      /* Σ_i d_ik², Q8.24 */
     int16_t xr[NI * NF]; /* x_r, Q2.13, i-major like p->m */
-    int16_t d[NI * NF];  /* (x_r - m)/v, Q3.12 */
-    int16_t bx[NI * NF]; /* b·x_r, Q2.13: ∂y/∂q_k(i+1) */
-    int16_t b[NF];       /* Q1.15: ∂y/∂q_k0 */
-    int16_t a[NF];       /* b·ψ, Q5.10 */
+} rb_fwd_t;
+typedef struct {
     int16_t gm[NI * NF]; /* ∂y/∂m, Q6.9 */
     int16_t gv[NI * NF]; /* ∂y/∂v, Q6.9 */
     int16_t gh[NI * NF]; /* ∂y/∂x_r (∂y/∂r = gh·y(N-1)), Q6.9 */
-} rb_scratch_t;
+} rb_grad_t;
 
 #ifdef __AVR__
 /* One controller runs on the chip and never from an ISR: static scratch is reached
  * by absolute address. */
-static rb_scratch_t rb_scratch;
-#define RB_SCRATCH rb_scratch_t *const S = &rb_scratch
+static rb_fwd_t rb_fwd;
+static rb_grad_t rb_grad;
+#define RB_FWD rb_fwd_t *const F = &rb_fwd
+#define RB_GRAD rb_grad_t *const G = &rb_grad
 #else
 /* The host library may run several rigs on several threads: scratch on the stack. */
-#define RB_SCRATCH                                                                         \
-    rb_scratch_t rb_local;                                                                 \
-    rb_scratch_t *const S = &rb_local
+#define RB_FWD                                                                             \
+    rb_fwd_t rb_fwd_l;                                                                     \
+    rb_fwd_t *const F = &rb_fwd_l
+#define RB_GRAD                                                                            \
+    rb_grad_t rb_grad_l;                                                                   \
+    rb_grad_t *const G = &rb_grad_l
 #endif
 
 /* A learning rate as applied to one parameter vector: Δ_storage = (M·G) >> sh, with
@@ -334,9 +344,10 @@ static void rb_apply_v(int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t g,
 #define RB_DT_E (-25)
 _Static_assert(CTL_DT_S * 33554432.0f >= 32768.0f && CTL_DT_S * 33554432.0f < 65535.0f,
                "RB_DT_E must be re-chosen for this CTL_DT_S");
-/* Amortised m, v, r: each adapts every RB_SLOTS-th period with RB_SLOTS·dt. */
-#define RB_SLOTS 3
-static const fx_pf_t rb_slots_pf = {49152u, -14}; /* 3 = 49152·2^-14 */
+/* Amortised slots: amortise 1, m, v, r each every 3rd period with 3·dt (q every period
+ * with dt); amortise 2, q, m, v, r each every 4th period with 4·dt. */
+static const fx_pf_t rb_slots_pf = {49152u, -14};  /* 3 = 49152·2^-14 */
+static const fx_pf_t rb_slots4_pf = {32768u, -13}; /* 4 = 32768·2^-13 */
 
 /* g = num/(ε + n·2^nsh), all magnitudes */
 static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
@@ -346,42 +357,44 @@ static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
     return fx_pf_mul(num, fx_pf_recip(fx_pf_add(eps, pn)));
 }
 
-/* ∂y/∂m = 2bψ·d/v (Q6.9) into S->gm; returns ‖·‖² in Q.10. */
-static uint32_t rb_grad_m(rb_scratch_t *S, const int16_t *w)
+/* ∂y/∂m = 2bψ·d/v (Q6.9) into G->gm; returns ‖·‖² in Q.10. */
+static uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_grad_t *G)
 {
+    const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
     for (uint8_t j = 0; j < NI * NF; ++j) {
-        int16_t pp = fx_mulsh(S->a[j & (NF - 1)], S->d[j], 11); /* 2bψd, Q5.10 */
+        int16_t pp = fx_mulsh(p->c_a[j & (NF - 1)], p->c_d[j], 11); /* 2bψd, Q5.10 */
         int16_t g = fx_mulsh(pp, w[j], 10);
-        S->gm[j] = g;
+        G->gm[j] = g;
         n += (uint32_t)fx_mul(g, g) >> 8;
     }
     return n;
 }
 
-/* ∂y/∂v = 2bψ·d²/v (Q6.9) into S->gv; returns ‖·‖² in Q.10. */
-static uint32_t rb_grad_v(rb_scratch_t *S, const int16_t *w)
+/* ∂y/∂v = 2bψ·d²/v (Q6.9) into G->gv; returns ‖·‖² in Q.10. */
+static uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
 {
+    const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
     for (uint8_t j = 0; j < NI * NF; ++j) {
-        int16_t dd = S->d[j];
-        int16_t pp = fx_mulsh(S->a[j & (NF - 1)], dd, 11);
+        int16_t dd = p->c_d[j];
+        int16_t pp = fx_mulsh(p->c_a[j & (NF - 1)], dd, 11);
         int16_t g = fx_mulsh(fx_mulsh(pp, dd, 12), w[j], 10);
-        S->gv[j] = g;
+        G->gv[j] = g;
         n += (uint32_t)fx_mul(g, g) >> 8;
     }
     return n;
 }
 
-/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs S->gm) into S->gh; returns ‖h‖² in Q.10. */
-static uint32_t rb_grad_h(rb_scratch_t *S, const int32_t (*q)[3])
+/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs G->gm) into G->gh; returns ‖h‖² in Q.10. */
+static uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_grad_t *G)
 {
     uint32_t n = 0;
     for (uint8_t i = 0; i < NI; ++i) {
-        const int16_t *gm = S->gm + i * NF;
-        int16_t *gh = S->gh + i * NF;
+        const int16_t *gm = G->gm + i * NF;
+        int16_t *gh = G->gh + i * NF;
         for (uint8_t k = 0; k < NF; ++k) {
-            int16_t g = fx_sub_sat16(fx_mulhi(S->b[k], fx_hi16(q[k][1 + i])), gm[k]);
+            int16_t g = fx_sub_sat16(fx_mulhi(p->c_b[k], fx_hi16(p->q[k][1 + i])), gm[k]);
             gh[k] = g;
             n += (uint32_t)fx_mul(g, g) >> 8;
         }
@@ -389,9 +402,15 @@ static uint32_t rb_grad_h(rb_scratch_t *S, const int32_t (*q)[3])
     return n;
 }
 
+/* Output phase: u(k) from the parameters at k (eq. 12-15, 20-21). Leaves in the state
+ * what the adaptation of this period needs; ribtc_adapt applies it (the paper's
+ * order: the command first, then the update to k+1). */
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
 {
-    RB_SCRATCH;
+    RB_FWD;
+    /* A caller that never calls ctl_adapt still gets the combined law: the previous
+     * period's adaptation is applied before this period reads the parameters. */
+    if (p->pending) ribtc_adapt(p);
     RB_MARK(0);
     /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
     float e1 = meas->theta_ref - meas->theta;
@@ -403,29 +422,30 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     {
         const int32_t *r = &p->r[0][0];
         int16_t xi = fx_from_float_p2(e1, 13);
-        for (uint8_t k = 0; k < NF; ++k) S->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
+        for (uint8_t k = 0; k < NF; ++k) F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
         xi = fx_from_float_p2(e2, 13);
         for (uint8_t k = NF; k < NI * NF; ++k)
-            S->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
+            F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
     }
     /* d = (x_r - m)/v */
     {
         const int32_t *m = &p->m[0][0];
         const int16_t *w = &p->w[0][0];
+        int16_t *d = p->c_d;
         for (uint8_t j = 0; j < NI * NF; ++j)
-            S->d[j] = fx_mulsh(fx_sub_sat16(S->xr[j], fx_hi16(m[j])), w[j], 10);
+            d[j] = fx_mulsh(fx_sub_sat16(F->xr[j], fx_hi16(m[j])), w[j], 10);
     }
     /* s_k = Σ_i d² (≤ 2·32767² < 2^31), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
     for (uint8_t k = 0; k < NF; ++k) {
-        int16_t d0 = S->d[k], d1 = S->d[k + NF];
-        S->b[k] = fx_exp_neg_q24((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
+        int16_t d0 = p->c_d[k], d1 = p->c_d[k + NF];
+        p->c_b[k] = fx_exp_neg_q24((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
     }
     RB_MARK(1);
     /* Γ = b·[1, x_r1, x_r2] (eq. 15, also ∂y/∂q) */
     for (uint8_t k = 0; k < NF; ++k) {
-        int16_t bk = S->b[k];
-        S->bx[k] = fx_mulsh15(bk, S->xr[k]);
-        S->bx[k + NF] = fx_mulsh15(bk, S->xr[k + NF]);
+        int16_t bk = p->c_b[k];
+        p->c_bx[k] = fx_mulsh15(bk, F->xr[k]);
+        p->c_bx[k + NF] = fx_mulsh15(bk, F->xr[k + NF]);
     }
     /* b·ψ_k and y = Σ_k b·ψ_k: q0·b + q1·b·x_r1 + q2·b·x_r2 in Q.23; |q| ≤ 28,
      * |x| < 4 → < 2^31 */
@@ -433,10 +453,10 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     {
         const int32_t(*q)[3] = p->q;
         for (uint8_t k = 0; k < NF; ++k) {
-            int32_t tk = (fx_mul(fx_hi16(q[k][0]), S->b[k]) >> 2) +
-                         fx_mul(fx_hi16(q[k][1]), S->bx[k]) +
-                         fx_mul(fx_hi16(q[k][2]), S->bx[k + NF]);
-            S->a[k] = fx_shr_sat(tk, 13);
+            int32_t tk = (fx_mul(fx_hi16(q[k][0]), p->c_b[k]) >> 2) +
+                         fx_mul(fx_hi16(q[k][1]), p->c_bx[k]) +
+                         fx_mul(fx_hi16(q[k][2]), p->c_bx[k + NF]);
+            p->c_a[k] = fx_shr_sat(tk, 13);
             y += tk >> 3; /* Q.20 */
         }
     }
@@ -449,59 +469,77 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     p->y_prev = fx_shr_sat(y, 9); /* Q4.11: the recurrent input saturates at ±16 N·m */
 
     uint8_t mask = p->adapt;
-    const uint8_t amort = p->amortise;
-    if (amort) {
-        /* q every period; m, v, r round-robin, one per period, each with
-         * RB_SLOTS·dt: the same adaptive ODE sampled at 1/RB_SLOTS the rate. */
-        static const uint8_t slot_mask[RB_SLOTS] = {0x03, 0x05, 0x09};
-        mask &= slot_mask[p->phase];
-        p->phase = (uint8_t)(p->phase + 1u == RB_SLOTS ? 0u : p->phase + 1u);
+    if (p->amortise) {
+        /* 1: q every period; m, v, r round-robin, one per period, each with 3·dt.
+         * 2: q, m, v, r round-robin, each with 4·dt. The same adaptive ODEs sampled at
+         * 1/slots the rate (docs/controllers.md, "Amortise"). */
+        static const uint8_t slot_mask[2][4] = {{0x03, 0x05, 0x09, 0}, {0x01, 0x02, 0x04, 0x08}};
+        const uint8_t slots = (uint8_t)(p->amortise + 2u);
+        mask &= slot_mask[p->amortise - 1u][p->phase];
+        p->phase = (uint8_t)(p->phase + 1u == slots ? 0u : p->phase + 1u);
     }
-    if (mask == 0) return -(yf + ur);
-
-    /* Variable learning rates η_s = μ_s/(ε + ‖Q_s‖²) (regularised eq. 48) and
-     * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²). */
+    p->c_e2 = e2;
+    p->c_yp = yp;
+    p->pending = mask;
     RB_MARK(3);
-    /* Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
-    const int16_t *w = &p->w[0][0];
-    uint32_t nm = 0, nv = 0, nh = 0;
-    if (mask & 0x0Au) nm = rb_grad_m(S, w);
-    if (mask & 0x04u) nv = rb_grad_v(S, w);
-    if (mask & 0x08u) nh = rb_grad_h(S, p->q);
+    /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
+     * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
+    return -(yf + ur);
+}
+
+/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left. */
+void ribtc_adapt(ctl_ribtc_t *p)
+{
+    const uint8_t mask = p->pending;
+    if (mask == 0) return;
+    p->pending = 0;
+    RB_GRAD;
     RB_MARK(4);
+    const float e2 = p->c_e2;
+    const int16_t yp = p->c_yp;
+    /* Variable learning rates η_s = μ_s/(ε + ‖Q_s‖²) (regularised eq. 48) and
+     * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²).
+     * Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
+    uint32_t nm = 0, nv = 0, nh = 0;
+    if (mask & 0x0Au) nm = rb_grad_m(p, G);
+    if (mask & 0x04u) nv = rb_grad_v(p, G);
+    if (mask & 0x08u) nh = rb_grad_h(p, G);
+    RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;
     const fx_pf_t eps = fx_pf_from_float(p->eps);
     fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
+    if (p->amortise == 2u) {
+        dte2 = fx_pf_mul(dte2, rb_slots4_pf);
+    }
     if (mask & 1u) {
         uint32_t nq = 0;
         for (uint8_t k = 0; k < NF; ++k) {
-            int16_t bk = S->b[k], g0 = S->bx[k], g1 = S->bx[k + NF];
+            int16_t bk = p->c_b[k], g0 = p->c_bx[k], g1 = p->c_bx[k + NF];
             nq += (uint16_t)((uint16_t)fx_mulhi(bk, bk) >> 4) + (uint16_t)fx_mulhi(g0, g0) +
                   (uint16_t)fx_mulhi(g1, g1);
         }
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[0])), eps, nq, -10);
         if (g.m != 0 && g.e >= -16) g = (fx_pf_t){32768u, -16}; /* q-rate ≤ 0.5 */
         rb_rate_t gb = rb_rate(g, neg, 11, 0), gx = rb_rate(g, neg, 13, 0);
-        if (gb.m != 0) rb_apply(&p->q[0][0], S->b, NF, 3, gb, Q_HI);
+        if (gb.m != 0) rb_apply(&p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
         if (gx.m != 0) {
-            rb_apply(&p->q[0][1], S->bx, NF, 3, gx, Q_HI);
-            rb_apply(&p->q[0][2], S->bx + NF, NF, 3, gx, Q_HI);
+            rb_apply(&p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
+            rb_apply(&p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
         }
     }
-    RB_MARK(5);
-    if (amort) dte2 = fx_pf_mul(dte2, rb_slots_pf);
+    RB_MARK(6);
+    if (p->amortise == 1u) dte2 = fx_pf_mul(dte2, rb_slots_pf);
     if (mask & 2u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[1])), eps, nm, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0) rb_apply(&p->m[0][0], S->gm, NI * NF, 1, gr, M_HI);
+        if (gr.m != 0) rb_apply(&p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
     }
     if (mask & 4u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, nv, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
         if (gr.m != 0)
-            rb_apply_v(&p->v[0][0], &p->w[0][0], S->gv, gr, rb_v_lo(p));
+            rb_apply_v(&p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
     }
-    RB_MARK(6);
     if ((mask & 8u) && yp != 0) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
         uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
@@ -513,12 +551,9 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
         fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
         fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
         rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
-        if (gr.m != 0) rb_apply(&p->r[0][0], S->gh, NI * NF, 1, gr, R_HI);
+        if (gr.m != 0) rb_apply(&p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
     }
-    /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
-     * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
     RB_MARK(7);
-    return -(yf + ur);
 }
 
 /* ---- host/test access to the network in SI units (docs/controllers.md) ---- */
@@ -551,4 +586,5 @@ void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, con
             p->w[i][k] = recip_w(p->v[i][k]);
         }
     p->y_prev = fx_from_float(y_prev, 2048.0f);
+    p->pending = 0; /* a pending step was computed for the old network */
 }

@@ -12,25 +12,21 @@ the C step agrees within 1 % of the reference step's norm plus 8 storage LSB
 from __future__ import annotations
 
 import ctypes
+import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from reference import ribtc_golden
+from reference.ribtc_golden import Meas  # one ctypes type: record() sets argtypes too
 from reference.ribtc_ref import RibtcParams, simulation_set, step
 
 LIB = Path(__file__).resolve().parents[2] / "firmware" / "build" / "libbicycle_core.so"
+GOLDEN = Path(__file__).resolve().parent / "reference" / "ribtc_golden.json"
 CTL_RIBTC = 4
 TAU_TOL = 0.03  # N·m
 STEP_REL_TOL = 0.01
-
-
-class Meas(ctypes.Structure):
-    _fields_ = [
-        ("theta", ctypes.c_float),
-        ("theta_dot", ctypes.c_float),
-        ("theta_ref", ctypes.c_float),
-    ]
 
 
 F32P = ctypes.POINTER(ctypes.c_float)
@@ -44,6 +40,7 @@ def lib() -> ctypes.CDLL:
     so.ctl_sizeof.restype = ctypes.c_uint16
     so.ctl_step.restype = ctypes.c_float
     so.ctl_step.argtypes = [ctypes.c_void_p, ctypes.POINTER(Meas)]
+    so.ctl_adapt.argtypes = [ctypes.c_void_p]
     so.ctl_init.argtypes = [ctypes.c_void_p, ctypes.c_int]
     so.ctl_set_param.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_float]
     so.ctl_ribtc_get.argtypes = [ctypes.c_void_p, F32P, F32P, F32P, F32P, F32P]
@@ -117,6 +114,9 @@ def test_single_adaptation_step_matches_reference(lib: ctypes.CDLL, seed: int) -
     buf = _controller(lib, _perturbed(seed), adapt=15)
     before = _get(lib, buf)
     lib.ctl_step(buf, ctypes.byref(Meas(0.02, 0.1, 0.0)))
+    held = _get(lib, buf)  # ctl_step is the output phase only
+    assert all(np.array_equal(getattr(held, n), getattr(before, n)) for n in LSB)
+    lib.ctl_adapt(buf)
     after = _get(lib, buf)
     ref = step(before, 0.02, 0.1).params
     for name in LSB:
@@ -146,9 +146,41 @@ def test_amortised_slots_match_reference_with_longer_step(lib: ctypes.CDLL, seed
     for slot, (theta, theta_dot) in zip(("m", "v", "r"), meas, strict=True):
         before = _get(lib, buf)
         lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        lib.ctl_adapt(buf)
         after = _get(lib, buf)
         _assert_step_close("q", before, after, step(before, theta, theta_dot).params)
         long = replace(before, dt=3 * before.dt)
         _assert_step_close(slot, before, after, step(long, theta, theta_dot).params)
         for other in {"m", "v", "r"} - {slot}:
+            assert np.array_equal(getattr(after, other), getattr(before, other)), (slot, other)
+
+
+@pytest.mark.parametrize("mode", ["split", "lazy"])
+def test_split_step_is_bit_identical_to_the_combined_step(lib: ctypes.CDLL, mode: str) -> None:
+    """ctl_step + ctl_adapt each period (and ctl_step alone, which applies the pending
+    update at the next call) against the record of the combined step of 384adc4:
+    every τ_F and the final network, bit for bit (reference/ribtc_golden.py)."""
+    golden = json.loads(GOLDEN.read_text())
+    got = ribtc_golden.record(lib, mode)
+    assert got.keys() == golden.keys()
+    for name, rec in golden.items():
+        bad = [
+            i for i, (a, b) in enumerate(zip(got[name]["tau"], rec["tau"], strict=True)) if a != b
+        ]
+        assert not bad, (name, "first differing step", bad[:3])
+        assert got[name]["network"] == rec["network"], name
+
+
+def test_four_slot_round_robin_moves_one_vector_per_period(lib: ctypes.CDLL) -> None:
+    """amortise 2: q, m, v, r in turn, each with 4·dt; the other three stay put."""
+    buf = _controller(lib, _perturbed(4), adapt=15, amortise=2)
+    meas = [(0.02, 0.1), (-0.015, 0.2), (0.01, -0.3), (0.012, 0.25)]
+    for slot, (theta, theta_dot) in zip(("q", "m", "v", "r"), meas, strict=True):
+        before = _get(lib, buf)
+        lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        lib.ctl_adapt(buf)
+        after = _get(lib, buf)
+        long = replace(before, dt=4 * before.dt)
+        _assert_step_close(slot, before, after, step(long, theta, theta_dot).params)
+        for other in {"q", "m", "v", "r"} - {slot}:
             assert np.array_equal(getattr(after, other), getattr(before, other)), (slot, other)
