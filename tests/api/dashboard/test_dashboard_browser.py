@@ -255,6 +255,21 @@ def test_viewer_reads_every_page_and_may_not_start(page: Any, served: Served, tm
     page.goto(served.url + "/ui/rigs")
     sync_api.expect(page.locator("#rigs tbody tr[data-rig=n1] td").nth(1)).to_have_text("native")
 
+    # Trend of balance × pid over every campaign (none are scheduled here).
+    page.goto(served.url + "/ui/trends")
+    page.wait_for_selector("#t-controller option", state="attached")
+    page.select_option("#t-scenario", "balance")
+    page.select_option("#t-controller", "pid")
+    page.uncheck("#t-scheduled")
+    page.click("#trend-form button[type=submit]")
+    want = served.get(
+        "/trends?metric=lean_rmse_deg&scenario=balance&controller=pid&scheduled_only=false"
+    )["points"]
+    sync_api.expect(page.locator("#trend-points tbody tr")).to_have_count(max(len(want), 1))
+    dots = sum(1 for p in want if p["value"] is not None)
+    sync_api.expect(page.locator("#trend circle.dot")).to_have_count(dots)
+    page.screenshot(path=str(tmp_path / "viewer_trend_all.png"), full_page=True)
+
     page.goto(served.url + "/ui")
     page.wait_for_selector("#start-campaign option", state="attached")
     n_before = served.get("/campaigns")["total"]
