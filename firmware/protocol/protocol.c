@@ -3,6 +3,10 @@
 
 #include <string.h>
 
+#ifdef __AVR__
+#include <util/crc16.h>
+#endif
+
 #if PROTO_MAX_PAYLOAD >= 254
 #error "in-place COBS assumes a payload shorter than one COBS block"
 #endif
@@ -18,14 +22,20 @@
 
 uint16_t proto_crc16(const uint8_t *data, uint8_t len)
 {
-    /* Bitwise: 8 shifts per byte cost ~100 AVR cycles per byte, ~2 k per frame;
-     * a 512-byte table would cost a quarter of the RAM budget's headroom. */
     uint16_t crc = 0xFFFFu;
+#ifdef __AVR__
+    /* avr-libc's _crc_xmodem_update is the same polynomial (0x1021, MSB first) in a
+     * few inline instructions per byte, against ~100 cycles per byte for the bit loop
+     * (~2 k per frame, paid inside the control period when a SENSOR frame lands at
+     * the tick); seeded with 0xFFFF it is CRC-16/CCITT-FALSE. */
+    for (uint8_t i = 0; i < len; i++) crc = _crc_xmodem_update(crc, data[i]);
+#else
     for (uint8_t i = 0; i < len; i++) {
         crc ^= (uint16_t)((uint16_t)data[i] << 8);
         for (uint8_t b = 0; b < 8; b++)
             crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
     }
+#endif
     return crc;
 }
 
