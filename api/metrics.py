@@ -12,10 +12,11 @@ bridge's own message counters. Every value is recomputed per scrape:
 - ``hil_run_duration_seconds`` histogram: claim to result of every finished attempt
   that ran (runs that never started are not in it);
 - ``hil_run_tick_lateness_p99_seconds`` histogram: ONE observation per finished
-  run that measured host lateness (real-time runs; lockstep runs report none), that run's p99 host tick lateness (the run's metric
-  ``host_lateness_p99_s``). Percentiles of different runs cannot be merged into a
-  per-tick distribution, so this is a distribution of per-run p99s: "how many runs had
-  a p99 above 1 ms", not "how many ticks were late".
+  run that measured host lateness (real-time runs; lockstep runs report none): that
+  run's p99 host tick lateness (its metric ``host_lateness_p99_s``). Percentiles of
+  different runs cannot be merged into a per-tick distribution, so this is a
+  distribution of per-run p99s: "how many runs had a p99 above 1 ms", not "how many
+  ticks were late".
 - ``hil_mqtt_*_total``: messages the bridge published / failed to publish, wake-ups
   sent, runs interrupted by a ``lost`` will (this process since it started).
 
