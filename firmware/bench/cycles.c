@@ -214,13 +214,13 @@ int main(void)
     run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
     run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);
     run("elman", CTL_ELMAN, -1, 0, -1, 0);
-    /* defaults: experimental set, amortised adaptation (docs/controllers.md) */
+    /* defaults: experimental set, 4-slot amortised adaptation (docs/controllers.md) */
     run("ribtc", CTL_RIBTC, -1, 0, -1, 0);
     run("ribtc_sim_set", CTL_RIBTC, 8, 0.0f, -1, 0);
     run("ribtc_every_period", CTL_RIBTC, 10, 0.0f, -1, 0);
     run("ribtc_sim_every_period", CTL_RIBTC, 8, 0.0f, 10, 0.0f);
-    run("ribtc_4slot", CTL_RIBTC, 10, 2.0f, -1, 0);
-    run("ribtc_sim_4slot", CTL_RIBTC, 8, 0.0f, 10, 2.0f);
+    run("ribtc_3slot", CTL_RIBTC, 10, 1.0f, -1, 0);
+    run("ribtc_sim_3slot", CTL_RIBTC, 8, 0.0f, 10, 1.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
     put_s("end\r");
     cli();

@@ -117,7 +117,7 @@ void ribtc_defaults(ctl_ribtc_t *p)
     memset(p, 0, sizeof *p);
     p->set = 1;
     p->adapt = 0x0F;
-    p->amortise = 1;
+    p->amortise = 2; /* 4-slot round-robin (docs/controllers.md, "Amortise") */
     p->mu[0] = 1000.0f; p->mu[1] = p->mu[2] = p->mu[3] = 100.0f;
     p->eps = 1.0f;
     p->v_floor = 0.02f;
@@ -292,12 +292,55 @@ static void rb_apply(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride
     }
 }
 
-/* 1/v in Q6.9 from v in Q2.29 without soft-float: 2^38/v_st by the table reciprocal. */
-static int16_t recip_w_fx(int32_t v_st)
+/* Reference form of recip_w_fx (the generic pseudo-float path, ~600 cycles: variable
+ * 32-bit shifts); kept for the host self-check in tests/firmware/test_control_laws.c. */
+int16_t ribtc_recip_w_ref(int32_t v_st)
 {
     int32_t w = fx_pf_to_i32(fx_pf_recip(fx_pf_from_u32((uint32_t)v_st)), 38);
     return (int16_t)(w > 32767 ? 32767 : w);
 }
+
+/* 1/v in Q6.9 from v in Q2.29 without soft-float: 2^38/v_st by the table reciprocal,
+ * bit-identical to ribtc_recip_w_ref for v_floor·2^29 ≤ v_st < 2^31 (v ≥ 0.02 puts
+ * v_st ≥ 2^23), specialised to that range: the normalising shift s is 1..8, so the
+ * pseudo-float's exponent arithmetic folds into one 16-bit right shift by 8 - s or
+ * 9 - s (≤ 8 steps) with round-half-up taken from the last bit shifted out. */
+static int16_t recip_w_fx(int32_t v_st)
+{
+    uint32_t n = (uint32_t)v_st;
+    uint8_t s = 0;
+    if ((n >> 24) == 0) { /* 2^23 ≤ v_st < 2^24: one byte move normalises it */
+        n <<= 8;
+        s = 8;
+    } else {
+        while (!(n & 0x80000000ul)) {
+            n <<= 1;
+            s++;
+        }
+    }
+    uint16_t m = (uint16_t)(n >> 16);
+    uint8_t i = (uint8_t)((m - 32768u) >> 7);
+    uint8_t f = (uint8_t)(m & 0x7Fu);
+    uint16_t lo = FX_READ_U16(&fx_recip_tab[i]);
+    uint16_t hi = FX_READ_U16(&fx_recip_tab[i + 1]);
+    uint16_t rr = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * f + 64u) >> 7));
+    uint8_t k;
+    if (rr >= 32768u) {
+        rr = 32768u;
+        k = (uint8_t)(8u - s);
+    } else {
+        rr = (uint16_t)(rr << 1);
+        k = (uint8_t)(9u - s);
+    }
+    if (k == 0) return (int16_t)(rr > 32767u ? 32767u : rr);
+    uint16_t h = rr;
+    uint8_t j = (uint8_t)(k - 1u);
+    while (j--) h >>= 1;                   /* rr >> (k - 1) */
+    h = (uint16_t)((h >> 1) + (h & 1u)); /* + half, rounded up */
+    return (int16_t)(h > 32767u ? 32767u : h);
+}
+
+int16_t ribtc_recip_w(int32_t v_st) { return recip_w_fx(v_st); }
 
 /* w = 1/v after v changed, from the previous w: one Newton step w(2 - v·w) when the
  * change is small (|1 - v·w| < 2^-8, so the step leaves a relative error < 2^-16,

@@ -11,6 +11,7 @@
 
 #include "control/controller.h"
 #include "control/fx.h"
+#include "control/laws.h"
 
 /* Default rig, linearised about upright: J_b θ̈ = MGL θ − c θ̇ − η_g τ_F. */
 #define J_B 1.49f
@@ -210,6 +211,46 @@ static void test_ribtc_adaptation_bounded_with_large_errors(void **st)
     }
 }
 
+static void test_ribtc_recip_w_specialised_equals_reference(void **st)
+{
+    /* every v the state can hold (v_floor 0.02 .. V_HI 3 in Q2.29), strided so both
+     * branches, every normalising shift and every table interval are reached */
+    (void)st;
+    uint32_t bad = 0;
+    for (int64_t v = (int64_t)(0.02 * 536870912.0); v <= 3LL * 536870912LL; v += 4999)
+        bad += ribtc_recip_w((int32_t)v) != ribtc_recip_w_ref((int32_t)v);
+    for (int64_t v = (1LL << 23); v <= (1LL << 23) + 4096; ++v) /* below v_floor, s = 8 */
+        bad += ribtc_recip_w((int32_t)v) != ribtc_recip_w_ref((int32_t)v);
+    for (int s = 24; s <= 30; ++s)
+        for (int64_t v = (1LL << s) - 16; v <= (1LL << s) + 16; ++v)
+            bad += ribtc_recip_w((int32_t)v) != ribtc_recip_w_ref((int32_t)v);
+    assert_int_equal(bad, 0);
+}
+
+static void test_adapt_is_the_second_half_of_the_step(void **st)
+{
+    /* ctl_step alone leaves the network as it was; ctl_adapt then moves it; for the
+     * non-adaptive laws ctl_adapt changes nothing. */
+    (void)st;
+    for (int id = 0; id < CTL_COUNT; ++id) {
+        ctl_t c, before;
+        ctl_init(&c, (ctl_id_t)id);
+        ctl_meas_t m = {0.02f, 0.1f, 0.0f};
+        ctl_step(&c, &m);
+        before = c;
+        ctl_adapt(&c);
+        if (id != CTL_RIBTC) {
+            assert_memory_equal(&c, &before, sizeof c);
+            continue;
+        }
+        assert_memory_not_equal(c.u.ribtc.q, before.u.ribtc.q, sizeof c.u.ribtc.q);
+        assert_int_equal(c.u.ribtc.pending, 0);
+        before = c;
+        ctl_adapt(&c); /* nothing left to apply */
+        assert_memory_equal(&c, &before, sizeof c);
+    }
+}
+
 static void test_ribtc_adapts_all_four_laws(void **st)
 {
     (void)st;
@@ -363,6 +404,8 @@ int main(void)
         cmocka_unit_test(test_large_lean_is_unrecoverable),
         cmocka_unit_test(test_ribtc_adaptation_bounded_with_large_errors),
         cmocka_unit_test(test_ribtc_adapts_all_four_laws),
+        cmocka_unit_test(test_ribtc_recip_w_specialised_equals_reference),
+        cmocka_unit_test(test_adapt_is_the_second_half_of_the_step),
         cmocka_unit_test(test_nonfinite_measurement_gives_zero_and_keeps_state),
         cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
         cmocka_unit_test(test_duty_map_and_drive_loop),
