@@ -53,6 +53,7 @@ int main(void)
     sei();
 
     uint32_t handled = tick_count();
+    uint32_t busy_prev = 0; /* tick -> end of adaptation of the previous period, cycles */
     for (;;) {
         wdt_reset();
         uint8_t chunk[16];
@@ -64,20 +65,26 @@ int main(void)
         if (now != handled) {
             uint32_t missed = now - handled - 1u;
             handled = now;
-            /* Measured from the tick itself (cycles_now() = ticks·period + TCNT1), so
-             * the figure covers the wake-up and any receive handling before this
-             * point, the sensor read, raw→SI, the measurement stage, the law, the duty
-             * map and drive loop, up to the duties in the registers. */
+            /* Output phase: sensor read, raw→SI, the measurement stage, the law's
+             * command, duty map and drive loop, duties in the registers, ACTUATOR
+             * queued (the UART sends it while the adaptation runs). Then the
+             * adaptation phase (rt_adapt: the adaptive law's update to k+1). The
+             * ACTUATOR's `cycles` is the busy time of the PREVIOUS period, measured
+             * from its tick (cycles_now() = ticks·period + TCNT1, so wake-up and any
+             * receive handling at the tick count) to the end of its adaptation: the
+             * figure the 24 000-cycle budget is about; the command's own latency
+             * shows in the round trip (docs/firmware.md). */
             uint32_t start = now * HAL_PERIOD_CYCLES;
             rt_raw_t raw = {0, 0, 0, 0};
             uint8_t err = 0;
             if (rt_source(&rt) == PROTO_SOURCE_REAL) err = sensors_read(&raw);
             rt_out_t o = rt_step(&rt, &raw, err);
             pwm_write(o.duty_lean, o.duty_drive);
-            uint32_t cycles = cycles_now() - start;
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
-            rt_report(&rt, cycles, missed, dl, dd);
+            rt_report(&rt, busy_prev, missed, dl, dd);
+            rt_adapt(&rt);
+            busy_prev = cycles_now() - start;
             continue;
         }
         /* Sleep until the next interrupt; sei immediately before sleep guarantees

@@ -41,12 +41,14 @@ void host_rig_init(host_rig_t *h, uint8_t reset_cause)
 
 void host_rig_rx(host_rig_t *h, const uint8_t *bytes, uint16_t n) { rt_rx(&h->rt, bytes, n); }
 
-/* One Timer1 period: step, "write" the duties, report them. There is no cycle counter
- * on the host, so the ACTUATOR carries cycles = 0. */
+/* One Timer1 period as hal/main.c runs it: step, "write" the duties, report them,
+ * then the law's adaptation phase. There is no cycle counter on the host, so the
+ * ACTUATOR carries cycles = 0. */
 void host_rig_period(host_rig_t *h, int16_t *duty_lean, int16_t *duty_drive)
 {
     rt_out_t o = rt_step(&h->rt, 0, 0);
     rt_report(&h->rt, 0, 0, o.duty_lean, o.duty_drive);
+    rt_adapt(&h->rt);
     *duty_lean = o.duty_lean;
     *duty_drive = o.duty_drive;
 }

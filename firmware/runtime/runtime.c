@@ -257,6 +257,13 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
     return out;
 }
 
+void rt_adapt(rt_t *rt)
+{
+    /* Only what this period's ctl_step left pending (nothing when the law did not
+     * run, or for a non-adaptive law). */
+    ctl_adapt(&rt->ctl);
+}
+
 void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, int16_t duty_drive)
 {
     uint16_t st = (uint16_t)(rt->status | rt->sticky);

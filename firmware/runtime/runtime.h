@@ -88,10 +88,15 @@ void rt_note_rx_loss(rt_t *rt);
 /* One control period. `real` is the hardware sample when the source is REAL and
  * `real_err` its read error (0 = good); both are ignored in HIL mode. */
 rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err);
-/* After the duties were written: `cycles` of the step, `missed` Timer1 ticks that
+/* After the duties were written: `cycles` busy in the previous period (hal/main.c:
+ * tick to the end of its rt_adapt), `missed` Timer1 ticks that
  * passed unhandled before it, and the duties as read back from the hardware.
  * Emits ACTUATOR, then FAULT frames raised in this step. */
 void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, int16_t duty_drive);
+/* After rt_report: the adaptation phase of the law that ran in rt_step (ctl_adapt),
+ * off the command's latency path. Skipping it only delays the update to the next
+ * rt_step (ctl_step applies a pending update first). */
+void rt_adapt(rt_t *rt);
 
 static inline uint8_t rt_source(const rt_t *rt) { return rt->source; }
 
