@@ -40,9 +40,13 @@ typedef struct {
     float kp, kd;                      /* small-signal PD the output weights are solved for */
     float th_s, dth_s;                 /* input scales, rad and rad/s */
     float ctx;                         /* context (recurrent) weight, same for each unit */
-    float w[CTL_EL_H][2];              /* input weights */
-    float vout[CTL_EL_H];              /* output weights, N·m */
-    float h[CTL_EL_H];                 /* context layer = hidden outputs of the previous step */
+    float vout[CTL_EL_H];              /* output weights, N·m (input weights: elman.c) */
+    /* fixed-point copies for the step (control/elman.c), rebuilt on every set */
+    float s_th, s_dth;                 /* 4096/th_s, 4096/dth_s: inputs -> Q12 */
+    int16_t ctx_q;                     /* ctx, Q15 */
+    int16_t v_q[CTL_EL_H];             /* vout·2^(v_fsh−15), |v_q| < 2^13 */
+    uint8_t v_fsh;                     /* Σ v_q·h is N·m·2^v_fsh */
+    int16_t h[CTL_EL_H];               /* context layer = hidden outputs of the previous step, Q15 */
 } ctl_elman_t;
 
 /* RIBTC: 2 inputs x 8 receptive fields, fixed point (see docs/controllers.md). */

@@ -392,6 +392,53 @@ static void test_fuzzy_laws_match_float_definition(void **st)
     assert_true(worst_t < 0.03f);
 }
 
+/* The fixed-point Elman step (Q12 pre-activations, tanh from the exp and reciprocal
+ * tables, Q15 context) against the same network in double with libm tanh, run side
+ * by side so each keeps its own context layer. Two parameter sets: the defaults and a
+ * stiff, strongly recurrent one (other output-weight shift, ctx near its limit). */
+static float elman_worst_error(ctl_t *c, float span_th, float span_dth, int steps)
+{
+    static const double w[CTL_EL_H][2] = {{1, 0}, {0, 1}, {.5, .5}, {.5, -.5}};
+    const ctl_elman_t *n = &c->u.elman;
+    double h[CTL_EL_H] = {0};
+    float worst = 0.0f;
+    for (int k = 0; k < steps; ++k) {
+        float span = k < steps / 2 ? 1.0f : 6.0f; /* second half: far into saturation */
+        ctl_meas_t m = {urand(span_th * span), urand(span_dth * span), urand(0.01f)};
+        double x0 = ((double)m.theta - m.theta_ref) / n->th_s, x1 = (double)m.theta_dot / n->dth_s;
+        double tau = 0;
+        for (int j = 0; j < CTL_EL_H; ++j) {
+            h[j] = tanh(w[j][0] * x0 + w[j][1] * x1 + (double)n->ctx * h[j]);
+            tau += (double)n->vout[j] * h[j];
+        }
+        double lim = c->tau_max;
+        tau = tau > lim ? lim : (tau < -lim ? -lim : tau);
+        float d = fabsf(ctl_step(c, &m) - (float)tau);
+        if (d > worst) worst = d;
+    }
+    return worst;
+}
+
+static void test_elman_matches_float_definition(void **st)
+{
+    (void)st;
+    ctl_t c;
+    ctl_init(&c, CTL_ELMAN);
+    lcg_state = 77u;
+    float worst = elman_worst_error(&c, 0.08f, 0.8f, 4000);
+    /* ~1 Q15 LSB per unit times |v| ≤ 6.5 N·m, plus the Q12 input rounding: the bound
+     * is 1/20 of one duty LSB of the default map (0.117 N·m) */
+    assert_true(worst < 0.006f);
+    ctl_init(&c, CTL_ELMAN);
+    assert_int_equal(ctl_set_param(&c, 0, 2000.0f), 0); /* v_1 = 9.25 N·m: shift 9 */
+    assert_int_equal(ctl_set_param(&c, 1, 150.0f), 0);
+    assert_int_equal(ctl_set_param(&c, 2, 0.05f), 0);
+    assert_int_equal(ctl_set_param(&c, 4, 0.9f), 0);
+    assert_int_equal(ctl_set_param(&c, CTL_PARAM_TAU_MAX, 50.0f), 0);
+    worst = elman_worst_error(&c, 0.08f, 0.8f, 4000);
+    assert_true(worst < 0.01f); /* |v_1| 9.25 N·m, 1/(1 − ctx) = 10 times the context error */
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -410,6 +457,7 @@ int main(void)
         cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
         cmocka_unit_test(test_duty_map_and_drive_loop),
         cmocka_unit_test(test_fuzzy_laws_match_float_definition),
+        cmocka_unit_test(test_elman_matches_float_definition),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
