@@ -89,9 +89,10 @@ def bisect_envelope(
     if p_hi.survived:
         return result("survives_at_high", high, None, f"survives even at high={high:g}")
     lo, hi = low, high
-    # Leave one probe for the monotonicity check when the budget allows it.
+    # Leave one probe for the monotonicity check when the budget allows it; until
+    # something above `low` survives there is no point to check, so none is held back.
     budget = max_runs - 1 if max_runs >= 4 else max_runs
-    while hi - lo > tolerance and len(probes) < budget:
+    while hi - lo > tolerance and len(probes) < (budget if lo > low else max_runs):
         mid = 0.5 * (lo + hi)
         p = run(mid)
         if p.survived is None:

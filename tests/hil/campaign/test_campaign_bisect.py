@@ -64,3 +64,13 @@ def test_error_stops_the_search():
 def test_bad_arguments(lo, hi, tol, n):
     with pytest.raises(ValueError):
         bisect_envelope(threshold(0.5)[0], lo, hi, tol, n)
+
+
+def test_no_probe_is_held_back_while_nothing_above_low_survived():
+    # Threshold below the first midpoints: every bisection probe fails, so there is no
+    # check point to hold a probe for; the whole budget narrows the bracket.
+    probe, calls = threshold(2.0)
+    r = bisect_envelope(probe, 0.0, 60.0, 0.5, 4)
+    assert calls == [0.0, 60.0, 30.0, 15.0]
+    assert r.runs == 4 and r.status == "bracketed"
+    assert (r.survived_max, r.failed_min) == (0.0, 15.0)
