@@ -204,27 +204,19 @@ def _sse(event: str, data: Any) -> bytes:
     return f"event: {event}\ndata: {json.dumps(data, allow_nan=False)}\n\n".encode()
 
 
-async def _telemetry(run_id: int, out: asyncio.Queue[dict[str, Any]]) -> None:
-    """Forward the agents' MQTT telemetry of the run (no-op without HIL_MQTT_URL)."""
-    from hil.mqtt import topics
-    from hil.mqtt.bus import watch
-    from hil.mqtt.payloads import TelemetryBatch
-    from hil.mqtt.settings import MqttSettings
-
-    settings = MqttSettings.from_env()
+async def _telemetry(request: Request, run_id: int, out: asyncio.Queue[dict[str, Any]]) -> None:
+    """Forward the agents' MQTT telemetry of the run through the service's MQTT bridge
+    (one subscription per viewer; ends at once when the service has no broker)."""
     deg = 180.0 / math.pi
-    async for _topic, payload in watch(settings, topics.telemetry(str(run_id)), qos=0):
-        if isinstance(payload, TelemetryBatch):
-            await out.put(
-                {
-                    "seq": payload.seq,
-                    "t": [s.t for s in payload.samples],
-                    "theta_deg": [
-                        None if s.theta is None else s.theta * deg for s in payload.samples
-                    ],
-                    "duty_lean": [s.duty_lean for s in payload.samples],
-                }
-            )
+    async for payload in request.app.state.mqtt.subscribe_run(run_id):
+        await out.put(
+            {
+                "seq": payload.seq,
+                "t": [s.t for s in payload.samples],
+                "theta_deg": [None if s.theta is None else s.theta * deg for s in payload.samples],
+                "duty_lean": [s.duty_lean for s in payload.samples],
+            }
+        )
 
 
 @router.get("/api/runs/{run_id}/live", tags=["dashboard"])
@@ -243,7 +235,7 @@ async def run_live(
 
     async def stream() -> AsyncIterator[bytes]:
         samples: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=256)
-        tele = asyncio.create_task(_telemetry(run_id, samples))
+        tele = asyncio.create_task(_telemetry(request, run_id, samples))
         last: dict[str, Any] | None = None
         try:
             while True:
