@@ -31,7 +31,7 @@ from pydantic import (
 
 from hil import controllers as ctl
 from hil.criteria import Criterion
-from hil.metrics import MetricSettings
+from hil.metrics import METRIC_UNITS, MetricSettings, metric_unit
 from hil.units import Acceleration, Angle, AngularRate, Length, Speed, Time, to_si
 from plant_emulator import Plant, PlantParams, SensorProfile
 from plant_emulator.events import Event
@@ -433,6 +433,18 @@ class Scenario(_Model):
                 ev = conv
             evs.append(ev)
         return {**data, "events": evs}
+
+    @field_validator("criteria")
+    @classmethod
+    def _known_metrics(cls, v: list[Criterion]) -> list[Criterion]:
+        # A misspelt metric would only show at the end of a run, judged `missing`.
+        for i, c in enumerate(v):
+            if metric_unit(c.metric) is None:
+                raise ValueError(
+                    f"{i}.metric: {c.metric!r} is not a metric hil.metrics produces; "
+                    f"known: {sorted(METRIC_UNITS)} (per event: 'recovery_time_s.<i>')"
+                )
+        return v
 
     @model_validator(mode="after")
     def _coherent(self) -> Scenario:
