@@ -5,19 +5,13 @@ Screenshots land in each test's tmp dir (`*.png`)."""
 
 from __future__ import annotations
 
-import json
-import os
 import shutil
-import socket
-import subprocess
-import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
+from served import Served, live_events
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = [
@@ -38,88 +32,7 @@ CHROME_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-HIL = (sys.executable, "-m", "hil.cli")
 PAGE_TIMEOUT_MS = 60_000  # generous: a shared 2-core machine; never a pass/fail threshold
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(cond: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for: {what}")
-
-
-class Served:
-    def __init__(self, tmp: Path) -> None:
-        self.tmp = tmp
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.env = dict(os.environ, HIL_DATA_DIR=str(tmp / "data"), HIL_SWEEP_SECONDS="0.2")
-        self.env.pop("HIL_DATABASE_URL", None)
-        self.env.pop("HIL_MQTT_URL", None)
-        self.tokens = {r: self._token(r) for r in ("viewer", "operator", "admin")}
-        self.log = open(tmp / "serve.log", "wb")  # noqa: SIM115
-        self.proc = subprocess.Popen(
-            [*HIL, "serve", "--rig", "n1:native", "--port", str(self.port)],
-            env=self.env,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-        )
-        wait_for(self._healthy, 60, "hil serve up")
-
-    def _token(self, role: str) -> str:
-        out = subprocess.run(
-            [*HIL, "token", "create", "--role", role, "--name", f"ui-{role}"],
-            env=self.env,
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        return out.stdout.strip()
-
-    def _healthy(self) -> bool:
-        if self.proc.poll() is not None:
-            raise AssertionError(f"hil serve exited: {(self.tmp / 'serve.log').read_text()}")
-        try:
-            return httpx.get(f"{self.url}/health", timeout=2).status_code == 200
-        except httpx.TransportError:
-            return False
-
-    def get(self, path: str, role: str = "viewer") -> Any:
-        r = httpx.get(
-            self.url + path, headers={"Authorization": f"Bearer {self.tokens[role]}"}, timeout=10
-        )
-        r.raise_for_status()
-        return r.json()
-
-    def post(self, path: str, body: Any, role: str = "operator") -> Any:
-        r = httpx.post(
-            self.url + path,
-            json=body,
-            headers={"Authorization": f"Bearer {self.tokens[role]}"},
-            timeout=10,
-        )
-        assert r.status_code < 300, r.text
-        return r.json()
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.log.close()
 
 
 @pytest.fixture(scope="module")
@@ -309,25 +222,6 @@ def test_data_is_escaped_not_interpreted(page: Any, served: Served, tmp_path: Pa
     assert page.locator("#campaigns img").count() == 0
 
 
-def _events(served: Served, run_id: int, until: str, on_first: Callable[[], None]) -> list:
-    out: list[tuple[str, Any]] = []
-    headers = {"Authorization": f"Bearer {served.tokens['viewer']}"}
-    url = f"{served.url}/ui/api/runs/{run_id}/live?poll_s=0.2"
-    with httpx.stream("GET", url, headers=headers, timeout=30) as r:
-        assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
-        event = None
-        for line in r.iter_lines():
-            if line.startswith("event: "):
-                event = line[7:]
-            elif line.startswith("data: "):
-                out.append((event, json.loads(line[6:])))
-                if len(out) == 1:
-                    on_first()
-                if event == until:
-                    return out
-    return out
-
-
 def test_live_stream_follows_a_run_to_its_end(served: Served) -> None:
     # A virtual-back-end run waits in the queue (no virtual rig): the stream reports it
     # queued, keeps going, and ends when the run is cancelled.
@@ -339,7 +233,7 @@ def test_live_stream_follows_a_run_to_its_end(served: Served) -> None:
         },
     )
     run = served.get(f"/runs?campaign_id={created['id']}")["items"][0]
-    ev = _events(
+    ev = live_events(
         served,
         run["id"],
         "end",
@@ -354,7 +248,7 @@ def test_live_stream_follows_a_run_to_its_end(served: Served) -> None:
     done = [r for r in served.get("/runs?limit=500")["items"] if r["state"] in ("passed", "failed")]
     if not done:
         pytest.skip("no finished run in this module's service (run the whole module)")
-    ev = _events(served, done[0]["id"], "end", lambda: None)
+    ev = live_events(served, done[0]["id"], "end", lambda: None)
     series = dict(ev)["series"]
     assert series["n"] > 0 and len(series["t"]) == len(series["theta_deg"]) > 10
     assert len(series["t"]) <= 1500
