@@ -39,7 +39,7 @@ def seeds_for(campaign: Campaign, base_seed: int) -> list[int]:
 
 def _resolved(campaign: Campaign, name: str, controller: Any, extra: list[str]) -> Scenario:
     try:
-        base = load_scenario(name, campaign.set)
+        base = load_scenario(name, campaign.sets_for(name))
     except ScenarioError as e:
         raise CampaignError(f"scenarios: {name}: {e}") from None
     data = base.to_data()

@@ -22,6 +22,19 @@ from hil.scenario import (
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "campaigns"
 
 
+def split_scoped(item: str) -> tuple[str | None, str]:
+    """`name:dotted.key=value` -> (name, rest); unscoped -> (None, item).
+
+    A scope lets one `set` reach a single scenario (lateral_disturbance's push time)
+    where the same key would not validate on the others.
+    """
+    key, eq, _ = item.partition("=")
+    scope, colon, _ = key.partition(":")
+    if eq and colon and scope.strip():
+        return scope.strip(), item[len(scope) + 1 :].lstrip()
+    return None, item
+
+
 class CampaignError(ValueError):
     """A campaign file that does not validate; the message names every field."""
 
@@ -114,10 +127,19 @@ class Campaign(_Model):
     def _sets(cls, v: list[str]) -> list[str]:
         for i, item in enumerate(v):
             try:
-                parse_set(item)
+                parse_set(split_scoped(item)[1])
             except ScenarioError as e:
                 raise ValueError(f"{i}: {e}") from None
         return v
+
+    def sets_for(self, scenario: str) -> list[str]:
+        """`set` entries that apply to `scenario` (unscoped ones and `scenario:...`)."""
+        out = []
+        for item in self.set:
+            scope, rest = split_scoped(item)
+            if scope is None or scope == scenario or scope == Path(scenario).stem:
+                out.append(rest)
+        return out
 
     @field_validator("sweep")
     @classmethod
@@ -146,6 +168,11 @@ class Campaign(_Model):
                 resolve_source(s)
             except ScenarioError as e:
                 raise ValueError(f"scenarios.{i}: {e}") from None
+        names = {*self.scenarios, *(Path(s).stem for s in self.scenarios)}
+        for i, item in enumerate(self.set):
+            scope = split_scoped(item)[0]
+            if scope is not None and scope not in names:
+                raise ValueError(f"set.{i}: scope {scope!r} is none of the scenarios")
         return self
 
     def comparison_spec(self) -> Any:

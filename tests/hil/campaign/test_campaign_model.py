@@ -103,3 +103,19 @@ def test_builtins_load_and_paper_is_3x5():
     assert paper.comparison_spec().reference["ribtc"] == pytest.approx(0.3438)
     for name in ("push_envelope", "lean_envelope"):
         assert load_campaign(name).kind == "envelope"
+
+
+def test_scoped_set_reaches_one_scenario_only():
+    c = Campaign.from_data(
+        {**BASE, "set": ["duration=3", "lateral_disturbance:events.0.start=1.5"]}
+    )
+    specs = expand(c)
+    lat = [s for s in specs if s.scenario.name == "lateral_disturbance"]
+    bal = [s for s in specs if s.scenario.name == "balance"]
+    assert lat and all(s.scenario.events[0].start == 1.5 for s in lat)
+    assert bal and all(s.scenario.duration == 3.0 and not s.scenario.events for s in bal)
+    with pytest.raises(CampaignError, match=r"set\.1: scope 'moving_balance' is none"):
+        Campaign.from_data({**BASE, "set": ["duration=3", "moving_balance:duration=2"]})
+    # Unscoped, the push at 11 s would be past the end of a 3 s run.
+    with pytest.raises(CampaignError, match=r"events\.0\.start"):
+        expand(Campaign.from_data({**BASE, "set": ["duration=3"]}))
