@@ -7,7 +7,12 @@ deadline) and prints one JSON line per scenario:
 - ``paced``: a paced loop with no publisher, with the broker up, and with it killed:
   per-offer µs percentiles (every call timed), loop lateness percentiles (does the
   publisher thread disturb the loop through the GIL?), samples that arrived at a
-  ``mosquitto_sub`` subscriber in another process and the rate achieved.
+  ``mosquitto_sub`` subscriber in another process and the rate achieved;
+- ``ring``: the path the agent really uses (docs/mqtt.md): a loop in its own process
+  on the real-time scheduler (``hil.rt``: SCHED_FIFO where allowed, sleep-then-spin)
+  writes decimated samples into the shared-memory ``TelemetryRing``; this process's
+  ``TelemetryRelay`` reads and publishes them. Loop lateness with the relay publishing
+  to a live broker against the same loop with nothing reading the ring.
 
     .venv/bin/python bench/telemetry.py [--seconds 8]
 """
@@ -16,14 +21,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import shutil
 import subprocess
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from hil.mqtt import topics
 from hil.mqtt.broker import LocalMosquitto
+from hil.mqtt.ring import TelemetryRing
 from hil.mqtt.settings import MqttSettings
 from hil.mqtt.telemetry import TelemetryPublisher
 
@@ -144,6 +152,66 @@ def paced(
     }
 
 
+def _ring_loop(ring: TelemetryRing, seconds: float, out: mp.Queue) -> None:
+    """Child process: the real-time loop's side, offering every tick as runs do."""
+    from hil.rt.scheduler import RealtimeSettings, TickScheduler, realtime_context
+
+    state = SimpleNamespace(t=0.0, theta=0.01, theta_dot=-0.02, phi_dot=35.0)
+    rec = SimpleNamespace(
+        start=state,
+        duty_lean=0.2,
+        duty_drive=0.0,
+        lateness=1.2e-4,
+        rtt=6e-4,
+        fw_cycles=9000,
+        deadline_miss=False,
+    )
+    ring.set_period(TICK)
+    late: list[float] = []
+    with realtime_context(RealtimeSettings()) as applied:
+        sched = TickScheduler(TICK)
+        sched.start()
+        for k in range(int(seconds / TICK)):
+            tick = sched.wait()
+            late.append(1e6 * tick.lateness_s)
+            state.t = k * TICK
+            ring.offer(k, rec)
+        mode = applied.mode
+    out.put({"late": late, "mode": mode, "written": ring.written})
+
+
+def ring(settings: MqttSettings | None, label: str, seconds: float) -> dict[str, object]:
+    from hil.agent.mqtt import TelemetryRelay
+
+    r = TelemetryRing()
+    relay = TelemetryRelay(settings, f"bench-ring-{label}", r).start() if settings else None
+    ctx = mp.get_context("spawn")
+    q: mp.Queue = ctx.Queue()
+    child = ctx.Process(target=_ring_loop, args=(r, seconds, q))
+    child.start()
+    res = q.get(timeout=seconds + 60)
+    child.join(10)
+    published = dropped = None
+    if relay is not None:
+        acct = relay.close()  # drains what the loop wrote last, sends the final batch
+        published, dropped = acct["published"], acct["dropped"]
+    late = res["late"]
+    return {
+        "bench": "telemetry",
+        "scenario": "ring",
+        "label": label,
+        "sched_mode": res["mode"],
+        "ticks": len(late),
+        "written": res["written"],
+        "published": published,
+        "dropped": dropped,
+        "lateness_us_p50": pct(late, 0.5),
+        "lateness_us_p99": pct(late, 0.99),
+        "lateness_us_p999": pct(late, 0.999),
+        "lateness_us_max": max(late),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=8.0)
@@ -158,6 +226,8 @@ def main() -> None:
             json.dumps(paced(up, broker, "broker-killed-midway", args.seconds, args.seconds / 2)),
             flush=True,
         )
+        print(json.dumps(ring(None, "no-relay", args.seconds)), flush=True)
+        print(json.dumps(ring(up, "relay-broker-up", args.seconds)), flush=True)
 
 
 if __name__ == "__main__":
