@@ -110,8 +110,8 @@ int elman_set_param(ctl_elman_t *n, uint8_t index, float v)
 
 float elman_step(ctl_elman_t *n, const ctl_meas_t *m)
 {
-    int32_t x0 = fx_i32_from_float_p2((m->theta - m->theta_ref) * n->s_th, 0);
-    int32_t x1 = fx_i32_from_float_p2(m->theta_dot * n->s_dth, 0);
+    int32_t x0 = fx_i32_from_float_p2_fast((m->theta - m->theta_ref) * n->s_th, 0);
+    int32_t x1 = fx_i32_from_float_p2_fast(m->theta_dot * n->s_dth, 0);
     x0 = x0 > EL_X_LIM ? EL_X_LIM : (x0 < -EL_X_LIM ? -EL_X_LIM : x0);
     x1 = x1 > EL_X_LIM ? EL_X_LIM : (x1 < -EL_X_LIM ? -EL_X_LIM : x1);
     int32_t wx[CTL_EL_H] = {x0, x1, (x0 + x1) >> 1, (x0 - x1) >> 1}; /* W·x, Q12 */

@@ -165,3 +165,59 @@ int32_t fx_i32_from_float_p2(float x, uint8_t sh)
     int32_t t = (int32_t)c.f;
     return neg ? -((1 - t) >> 1) : (t + 1) >> 1;
 }
+
+fx_kmul_t fx_kmul_from_coef(fx_coef_t k)
+{
+    fx_kmul_t r = {k.c, 0, 0, 0, 0};
+    if (k.sh == FX_COEF_ONE) {
+        r.kind = 1;
+        return r;
+    }
+    if (k.sh == 0) {
+        r.kind = 2;
+        return r;
+    }
+    r.rnd = (uint16_t)(1u << (k.sh - 1u));
+    r.bytes = k.sh >= 8u;
+    r.bits = (uint8_t)(k.sh & 7u);
+    if (!r.bytes) r.bits = k.sh;
+    return r;
+}
+
+int32_t fx_i32_from_float_p2_fast(float x, uint8_t sh)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    uint8_t neg = (uint8_t)(c.u >> 31);
+    if (e == 255u && (c.u & 0x7FFFFFul)) return 0; /* NaN */
+    if (e == 0u) return 0;                          /* zero, denormal */
+    uint16_t es = (uint16_t)e + sh;
+    if (es >= 157u) return neg ? INT32_MIN : INT32_MAX; /* |x·2^sh| >= 2^30 */
+    /* |x|·2^sh = m·2^(es − 150), m = 1.f·2^23; 2v = m·2^(es − 149): the truncated 2v
+     * (as the soft-float conversion of the exponent-stepped float), then halved with
+     * rounding, half away from zero. es − 149 <= 7. */
+    uint32_t m = (c.u & 0x7FFFFFul) | 0x800000ul;
+    uint32_t t;
+    if (es >= 149u) {
+        t = m;
+        for (uint8_t n = (uint8_t)(es - 149u); n; --n) t <<= 1;
+    } else {
+        uint8_t n = (uint8_t)(149u - es);
+        if (n >= 25u) return 0; /* 2v < 1: rounds to 0 */
+        t = m;
+        if (n >= 16u) {
+            t >>= 16;
+            n -= 16u;
+        }
+        if (n >= 8u) {
+            t >>= 8;
+            n -= 8u;
+        }
+        for (; n; --n) t >>= 1;
+    }
+    int32_t v = (int32_t)((t + 1u) >> 1);
+    return neg ? -v : v;
+}

@@ -282,4 +282,99 @@ static inline int32_t fx_sub_sat32(int32_t a, int32_t b)
  * and the rounding an integer step (no soft-float multiply or add). */
 int32_t fx_i32_from_float_p2(float x, uint8_t sh);
 
+/* ---- the same coefficients prepared for the per-period hot path ------------------
+ * fx_coef_mul spends most of its time on two variable-count int32 shift loops (the
+ * rounding term 1 << (sh − 1) and the final >> sh, ~7 cycles a bit). fx_kmul_t keeps
+ * the rounding term and the byte/bit split of sh decided on CONFIG; fx_kmul(a, k) is
+ * fx_coef_mul(a, coef) bit for bit (tests/firmware/test_runtime.c). */
+typedef struct {
+    uint16_t c;
+    uint16_t rnd;  /* 2^(sh−1) (sh ≥ 1), 0 for sh = 0 */
+    uint8_t bytes; /* sh ≥ 8: one byte move */
+    uint8_t bits;  /* sh mod 8 when bytes, else sh */
+    uint8_t kind;  /* 0 general, 1 k = 1 exactly, 2 sh = 0 (round on bit 15) */
+} fx_kmul_t;
+
+fx_kmul_t fx_kmul_from_coef(fx_coef_t k);
+
+/* floor(a·c / 2^16) of the exact 48-bit product, and its byte 1 (bits 8..15) in *b1.
+ * On the AVR eight hardware multiplies inline (~50 cycles; the C form calls
+ * __muluhisi3 and spills, ~150). */
+static inline int32_t fx_mul32u16_hi_c(int32_t a, uint16_t c, uint8_t *b1)
+{
+    int64_t p = (int64_t)a * c;
+    *b1 = (uint8_t)((uint64_t)p >> 8);
+    return (int32_t)(p >> 16);
+}
+#ifdef __AVR__
+static inline int32_t fx_mul32u16_hi(int32_t a, uint16_t c, uint8_t *b1)
+{
+    int32_t s; /* product bytes 2..5 */
+    uint8_t p1, z;
+    /* unsigned 32x16 product (any registers: plain MUL only), then the sign of a:
+     * a·c = (unsigned a)·c − 2^32·c when a < 0, i.e. subtract c from bytes 4, 5 */
+    __asm__("clr   %2\n\t"
+            "mul   %A3, %A4\n\t" /* a0·c0 -> bytes 0, 1 */
+            "mov   %1, r1\n\t"
+            "mul   %B3, %B4\n\t" /* a1·c1 -> 2, 3 */
+            "movw  %A0, r0\n\t"
+            "mul   %D3, %B4\n\t" /* a3·c1 -> 4, 5 */
+            "movw  %C0, r0\n\t"
+            "mul   %C3, %B4\n\t" /* a2·c1 -> 3, 4 */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %2\n\t"
+            "mul   %D3, %A4\n\t" /* a3·c0 -> 3, 4 */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %2\n\t"
+            "mul   %A3, %B4\n\t" /* a0·c1 -> 1, 2 */
+            "add   %1, r0\n\t"
+            "adc   %A0, r1\n\t"
+            "adc   %B0, %2\n\t"
+            "adc   %C0, %2\n\t"
+            "adc   %D0, %2\n\t"
+            "mul   %B3, %A4\n\t" /* a1·c0 -> 1, 2 */
+            "add   %1, r0\n\t"
+            "adc   %A0, r1\n\t"
+            "adc   %B0, %2\n\t"
+            "adc   %C0, %2\n\t"
+            "adc   %D0, %2\n\t"
+            "mul   %C3, %A4\n\t" /* a2·c0 -> 2, 3 */
+            "add   %A0, r0\n\t"
+            "adc   %B0, r1\n\t"
+            "adc   %C0, %2\n\t"
+            "adc   %D0, %2\n\t"
+            "sbrs  %D3, 7\n\t"
+            "rjmp  1f\n\t"
+            "sub   %C0, %A4\n\t"
+            "sbc   %D0, %B4\n"
+            "1:\n\t"
+            "clr   __zero_reg__"
+            : "=&r"(s), "=&r"(p1), "=&r"(z)
+            : "r"(a), "r"(c));
+    *b1 = p1;
+    return s;
+}
+#else
+static inline int32_t fx_mul32u16_hi(int32_t a, uint16_t c, uint8_t *b1) { return fx_mul32u16_hi_c(a, c, b1); }
+#endif
+
+static inline int32_t fx_kmul(int32_t a, fx_kmul_t k)
+{
+    if (k.kind == 1u) return a;
+    uint8_t b1;
+    int32_t s = fx_mul32u16_hi(a, k.c, &b1);
+    if (k.kind == 2u) return s + (int32_t)(b1 >> 7);
+    s += (int32_t)k.rnd;
+    if (k.bytes) s >>= 8;
+    for (uint8_t n = k.bits; n; --n) s >>= 1;
+    return s;
+}
+
+/* fx_i32_from_float_p2 bit for bit, from the float's bits: the mantissa shifted by the
+ * exponent (byte moves, then at most 7 single shifts) instead of a soft-float
+ * conversion (~300 cycles on the AVR). */
+int32_t fx_i32_from_float_p2_fast(float x, uint8_t sh);
+
 #endif

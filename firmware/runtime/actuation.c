@@ -19,6 +19,8 @@ static void set_tau_max(act_t *a, float tau_max)
     a->tau_max_q22 = fx_i32_from_float_p2(tau_max, 22);
 }
 
+static fx_kmul_t coef(float k) { return fx_kmul_from_coef(fx_coef_from_float(k)); }
+
 void actuation_init(act_t *a)
 {
     ctl_duty_map_default(&a->map);
@@ -26,12 +28,12 @@ void actuation_init(act_t *a)
     const ctl_drive_t *d = &a->drive;
     /* CONFIG-time float work: every per-period product becomes one fx_coef_t. */
     set_tau_max(a, a->map.tau_max);
-    a->k_dpn = fx_coef_from_float(a->map.duty_per_nm * (1.0f / 64.0f));
-    a->k_bemf = fx_coef_from_float(a->map.bemf_duty);
-    a->k_p = fx_coef_from_float(d->kp * RT_ENC_M_PER_COUNT * 256.0f);
-    a->k_i = fx_coef_from_float(d->ki * CTL_DT_S * RT_ENC_M_PER_COUNT * 65536.0f);
-    a->k_d = fx_coef_from_float(d->kd * RT_ENC_M_PER_COUNT / CTL_DT_S);
-    a->k_f = fx_coef_from_float(CTL_DT_S / (d->tf + CTL_DT_S));
+    a->k_dpn = coef(a->map.duty_per_nm * (1.0f / 64.0f));
+    a->k_bemf = coef(a->map.bemf_duty);
+    a->k_p = coef(d->kp * RT_ENC_M_PER_COUNT * 256.0f);
+    a->k_i = coef(d->ki * CTL_DT_S * RT_ENC_M_PER_COUNT * 65536.0f);
+    a->k_d = coef(d->kd * RT_ENC_M_PER_COUNT / CTL_DT_S);
+    a->k_f = coef(CTL_DT_S / (d->tf + CTL_DT_S));
     a->duty_max_q16 = fx_i32_from_float_p2(d->duty_max, 16);
     a->i_limit_q24 = fx_i32_from_float_p2(d->i_limit, 24);
     a->x_ref_bits = 0; /* +0.0f */
@@ -82,12 +84,12 @@ static int32_t drive_step(act_t *a, int32_t enc, float x_ref)
     a->enc_prev = enc;
     dx = clamp32(dx, 32767); /* counts per period; the wheel does < 100 */
     int32_t vraw = dx * 65536;
-    a->v_f = fx_add_sat32(a->v_f, fx_coef_mul(fx_sub_sat32(vraw, a->v_f), a->k_f));
+    a->v_f = fx_add_sat32(a->v_f, fx_kmul(fx_sub_sat32(vraw, a->v_f), a->k_f));
     int32_t x_q8 = clamp32(enc, 0x7FFFFF) * 256;
     int32_t e = fx_sub_sat32(a->x_ref_q8, x_q8);
-    a->integ = clamp32(fx_add_sat32(a->integ, fx_coef_mul(e, a->k_i)), a->i_limit_q24);
-    int32_t u = fx_add_sat32(fx_coef_mul(e, a->k_p), a->integ / 256);
-    u = fx_sub_sat32(u, fx_coef_mul(a->v_f, a->k_d));
+    a->integ = clamp32(fx_add_sat32(a->integ, fx_kmul(e, a->k_i)), a->i_limit_q24);
+    int32_t u = fx_add_sat32(fx_kmul(e, a->k_p), a->integ / 256);
+    u = fx_sub_sat32(u, fx_kmul(a->v_f, a->k_d));
     return clamp32(u, a->duty_max_q16);
 }
 
@@ -99,9 +101,9 @@ act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, int32_t wheel_s
     if (float_bits(c->tau_max) != a->tau_max_bits) set_tau_max(a, c->tau_max);
     /* ctl_torque_to_duty: clamp(τ, ±τ_max)·duty_per_nm + bemf_duty·ω, clamp ±1 (NaN
      * torque -> 0 by the conversion) */
-    int32_t t = fx_i32_from_float_p2(tau, 22);
+    int32_t t = fx_i32_from_float_p2_fast(tau, 22);
     int32_t tc = clamp32(t, a->tau_max_q22);
-    int32_t dl = fx_add_sat32(fx_coef_mul(tc, a->k_dpn), fx_coef_mul(wheel_speed_q16, a->k_bemf));
+    int32_t dl = fx_add_sat32(fx_kmul(tc, a->k_dpn), fx_kmul(wheel_speed_q16, a->k_bemf));
     dl = clamp32(dl, 65536);
     int32_t dd = drive_step(a, enc, x_ref);
     r.duty_lean = actuation_quantise_q16(dl);

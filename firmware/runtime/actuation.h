@@ -25,10 +25,10 @@ typedef struct {
     /* duty map */
     uint32_t tau_max_bits; /* the τ_max the clamp below was derived from */
     int32_t tau_max_q22;
-    fx_coef_t k_dpn;  /* duty_per_nm, Q22 N·m -> Q16 duty */
-    fx_coef_t k_bemf; /* bemf_duty, Q16 rad/s -> Q16 duty */
+    fx_kmul_t k_dpn;  /* duty_per_nm, Q22 N·m -> Q16 duty */
+    fx_kmul_t k_bemf; /* bemf_duty, Q16 rad/s -> Q16 duty */
     /* drive loop */
-    fx_coef_t k_p, k_i, k_d, k_f;
+    fx_kmul_t k_p, k_i, k_d, k_f;
     int32_t duty_max_q16, i_limit_q24;
     uint32_t x_ref_bits;
     int32_t x_ref_q8;

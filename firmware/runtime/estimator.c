@@ -4,19 +4,23 @@
 
 #include "runtime/convert.h"
 
+static fx_kmul_t coef(float k) { return fx_kmul_from_coef(fx_coef_from_float(k)); }
+
 static void update_coefs(est_t *e)
 {
     /* Exact first-order discretisation; expf and the float products run on CONFIG
      * only, never per period. Units of each product: estimator.h, "Fixed-point". */
     e->wheel_alpha = e->wheel_tf > 0.0f ? 1.0f - expf(-CTL_DT_S / e->wheel_tf) : 1.0f;
     e->incl_alpha = e->incl_tau > 0.0f ? 1.0f - expf(-CTL_DT_S / e->incl_tau) : 1.0f;
-    e->k_incl = fx_coef_from_float(e->incl_alpha);
-    e->k_wheel = fx_coef_from_float(e->wheel_alpha);
-    e->k_wcdt = fx_coef_from_float(e->fuse_wc * CTL_DT_S);   /* Q28 error -> Q28 angle */
-    e->k_bias = fx_coef_from_float(e->fuse_ki * CTL_DT_S * 0.5f); /* Q28 -> Q27 rate */
-    e->k_bemf = fx_coef_from_float(e->bemf);
-    e->k_mmkp = fx_coef_from_float(e->mm_kp);                /* Q16 speed -> Q16 rad */
-    e->k_mmki = fx_coef_from_float(e->mm_ki * (1.0f / 16.0f)); /* Q20 rad -> Q16 rad */
+    e->k_incl = coef(e->incl_alpha);
+    e->k_wheel = coef(e->wheel_alpha);
+    e->k_wcdt = coef(e->fuse_wc * CTL_DT_S);          /* Q28 error -> Q28 angle */
+    e->k_bias = coef(e->fuse_ki * CTL_DT_S * 0.5f);   /* Q28 -> Q27 rate */
+    e->k_bemf = coef(e->bemf);
+    e->k_mmkp = coef(e->mm_kp);                       /* Q16 speed -> Q16 rad */
+    /* the integrator holds mm_ki·∫ω dt (one product per period instead of two):
+     * Q16 speed · mm_ki·dt·2^8 -> rad·2^24 */
+    e->k_mmki_dt = coef(e->mm_ki * CTL_DT_S * 256.0f);
     e->mm_lim_q16 = fx_i32_from_float_p2(e->mm_ref_max, 16);
     e->fused = e->fuse_wc > 0.0f;
 }
@@ -102,14 +106,13 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
     }
     if (e->fused) {
         e->incl_model = fx_add_sat32(e->incl_model,
-                                     fx_coef_mul(fx_sub_sat32(e->theta, e->incl_model), e->k_incl));
+                                     fx_kmul(fx_sub_sat32(e->theta, e->incl_model), e->k_incl));
         int32_t err = fx_sub_sat32(th_incl, e->incl_model);
         int32_t rate = fx_sub_sat32(gyro, e->bias);
         /* dt·rate: Q27 -> Q28 is ×2, so the factor is 2·dt = 0.003 = 50 332·2^-24 */
-        static const fx_coef_t k_dt2 = {50332u, 8u};
-        e->theta = fx_add_sat32(e->theta, fx_add_sat32(fx_coef_mul(rate, k_dt2),
-                                                       fx_coef_mul(err, e->k_wcdt)));
-        e->bias = fx_sub_sat32(e->bias, fx_coef_mul(err, e->k_bias));
+        static const fx_kmul_t k_dt2 = {50332u, 128u, 1u, 0u, 0u};
+        e->theta = fx_add_sat32(e->theta, fx_add_sat32(fx_kmul(rate, k_dt2), fx_kmul(err, e->k_wcdt)));
+        e->bias = fx_sub_sat32(e->bias, fx_kmul(err, e->k_bias));
         o.meas.theta = fx_to_float_p2(e->theta, 28);
         o.meas.theta_dot = fx_to_float_p2(rate, 27);
     }
@@ -119,17 +122,15 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
     int16_t d = (int16_t)(uint16_t)(fly_enc - e->enc_prev);
     e->enc_prev = fly_enc;
     int32_t w_raw = (int32_t)d * (int32_t)RT_FLY_Q16_PER_COUNT;
-    e->wheel = fx_add_sat32(e->wheel, fx_coef_mul(fx_sub_sat32(w_raw, e->wheel), e->k_wheel));
-    o.wheel_speed_q16 = fx_coef_mul(e->wheel, e->k_bemf);
+    e->wheel = fx_add_sat32(e->wheel, fx_kmul(fx_sub_sat32(w_raw, e->wheel), e->k_wheel));
+    o.wheel_speed_q16 = fx_kmul(e->wheel, e->k_bemf);
 
-    int32_t shift = fx_add_sat32(fx_coef_mul(e->wheel, e->k_mmkp), fx_coef_mul(e->mm_int, e->k_mmki));
+    /* mm_int >> 8: rad·2^24 -> 2^16, a byte move */
+    int32_t shift = fx_add_sat32(fx_kmul(e->wheel, e->k_mmkp), e->mm_int >> 8);
     int32_t lim = e->mm_lim_q16;
     /* Conditional integration: stop winding up while the shift is clamped the same way. */
-    if (!((shift >= lim && e->wheel > 0) || (shift <= -lim && e->wheel < 0))) {
-        /* ∫ω dt in rad·2^20 from Q16: dt·16 = 0.024 = 50 332·2^-21 */
-        static const fx_coef_t k_dt16 = {50332u, 5u};
-        e->mm_int = fx_add_sat32(e->mm_int, fx_coef_mul(e->wheel, k_dt16));
-    }
+    if (!((shift >= lim && e->wheel > 0) || (shift <= -lim && e->wheel < 0)))
+        e->mm_int = fx_add_sat32(e->mm_int, fx_kmul(e->wheel, e->k_mmki_dt));
     shift = shift > lim ? lim : (shift < -lim ? -lim : shift);
     union {
         float f;

@@ -67,8 +67,9 @@
  *                                 π/32768 rad = 25 736·2^-28, within 3e-6)
  *   rates ω, b̂                   rad/s · 2^27 (±16 rad/s; gyro LSB = 17 882·2^-27)
  *   flywheel speed               rad/s · 2^16 (count difference × 34 315)
- *   setpoint shift               rad · 2^16; momentum integral rad · 2^20
- * Every state update saturates instead of wrapping. */
+ *   setpoint shift               rad · 2^16; momentum integral mm_ki·∫ω̂ dt, rad · 2^24
+ * Every state update saturates instead of wrapping. Coefficients are fx_kmul_t (the
+ * shift split decided on CONFIG), bit-identical to fx_coef_mul. */
 #define RT_INCL_Q28_PER_COUNT 25736  /* π/32768 · 2^28 = 25 735.9 */
 #define RT_GYRO_Q27_PER_COUNT 17882  /* π/180/131 · 2^27 = 17 881.6 */
 #define RT_FLY_Q16_PER_COUNT 34315u  /* 2π/8000/0.0015 · 2^16 = 34 314.9 */
@@ -78,7 +79,7 @@ typedef struct {
     float fuse_wc, fuse_ki, wheel_tf, mm_kp, mm_ki, mm_ref_max, incl_tau, bemf;
     float wheel_alpha, incl_alpha; /* from wheel_tf, incl_tau */
     /* the settings as fixed-point coefficients (est_set_param, est_init) */
-    fx_coef_t k_incl, k_wheel, k_wcdt, k_bias, k_bemf, k_mmkp, k_mmki;
+    fx_kmul_t k_incl, k_wheel, k_wcdt, k_bias, k_bemf, k_mmkp, k_mmki_dt;
     int32_t mm_lim_q16;
     uint8_t fused;          /* fuse_wc > 0 */
     uint32_t theta_ref_bits; /* the float setpoint last converted ... */

@@ -9,6 +9,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "control/fx.h"
 #include "protocol/protocol.h"
 #include "runtime/convert.h"
 #include "runtime/runtime.h"
@@ -656,10 +657,43 @@ static void test_duty_map_uses_measured_wheel_speed(void **state)
     assert_true(diff > 110 && diff < 128);
 }
 
+/* The per-period stage's fast primitives against the definitions they replace, bit
+ * for bit: fx_kmul vs fx_coef_mul (every shift, seeded products incl. the int32 edges)
+ * and fx_i32_from_float_p2_fast vs fx_i32_from_float_p2 (seeded float bit patterns over
+ * every exponent, both signs, NaN, infinities, denormals, every shift used). */
+static void test_fast_fixed_point_primitives_match_definitions(void **state)
+{
+    (void)state;
+    uint32_t s = 4242u;
+    static const int32_t edge[] = {0, 1, -1, 255, -256, 65535, -65536, INT32_MAX, INT32_MIN};
+    for (uint32_t n = 0; n < 60000u; ++n) {
+        s = s * 1664525u + 1013904223u;
+        int32_t a = n < 9u * 17u ? edge[n % 9u] : (int32_t)s;
+        if (n & 1u) a >>= (s >> 27);
+        s = s * 1664525u + 1013904223u;
+        fx_coef_t k = {(uint16_t)(s >> 16), (uint8_t)(n % 17u)};
+        if (k.sh == 16u) k.sh = FX_COEF_ONE;
+        assert_int_equal(fx_kmul(a, fx_kmul_from_coef(k)), fx_coef_mul(a, k));
+        union {
+            uint32_t u;
+            float f;
+        } x = {s * 2654435761u};
+        uint8_t sh = (uint8_t)(n % 31u);
+        assert_int_equal(fx_i32_from_float_p2_fast(x.f, sh), fx_i32_from_float_p2(x.f, sh));
+        x.f = (float)(int32_t)s * 1e-9f; /* the normal range: |x| < 2.2 */
+        assert_int_equal(fx_i32_from_float_p2_fast(x.f, sh), fx_i32_from_float_p2(x.f, sh));
+    }
+    assert_int_equal(fx_i32_from_float_p2_fast(NAN, 8), 0);
+    assert_int_equal(fx_i32_from_float_p2_fast(INFINITY, 8), INT32_MAX);
+    assert_int_equal(fx_i32_from_float_p2_fast(-INFINITY, 8), INT32_MIN);
+    assert_int_equal(fx_i32_from_float_p2_fast(-2.5f, 0), -3); /* half away from zero */
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_boot_hello),
+        cmocka_unit_test(test_fast_fixed_point_primitives_match_definitions),
         cmocka_unit_test(test_watchdog_reset_reported),
         cmocka_unit_test(test_hello_on_request),
         cmocka_unit_test(test_disarmed_at_boot_duty_zero),
