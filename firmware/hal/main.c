@@ -27,6 +27,15 @@ __asm__(".pushsection .init3,\"ax\",@progbits\n"
 
 static rt_t rt;
 
+#ifdef RT_PROFILE
+/* Profile build (-DRT_PROFILE): phase boundaries as cycles since the period's tick,
+ * left in the compare/capture registers of the unused Timers 3 and 5 (stopped, pins
+ * not driven) where the lockstep harness's register snapshot reads them. */
+#define PROF_STAMP(reg, start) ((reg) = (uint16_t)(cycles_now() - (start)))
+#else
+#define PROF_STAMP(reg, start) ((void)0)
+#endif
+
 static uint8_t emit(void *ctx, const uint8_t *frame, uint8_t len)
 {
     (void)ctx;
@@ -54,15 +63,31 @@ int main(void)
 
     uint32_t handled = tick_count();
     uint32_t busy_prev = 0; /* tick -> end of adaptation of the previous period, cycles */
+    uint8_t delims_seen = uart_rx_delims;
     for (;;) {
         wdt_reset();
-        uint8_t chunk[16];
-        uint8_t n;
-        while ((n = uart_read(chunk, sizeof chunk)) != 0) rt_rx(&rt, chunk, n);
-        if (uart_take_rx_losses()) rt_note_rx_loss(&rt);
+        if (uart_rx_ready(delims_seen)) {
+            delims_seen = uart_rx_delims;
+#ifdef RT_PROFILE
+            uint16_t frames0 = rt.dec.frames;
+            uint32_t d0 = cycles_now();
+#endif
+            uint8_t chunk[32];
+            uint8_t n;
+            while ((n = uart_read(chunk, sizeof chunk)) != 0) rt_rx(&rt, chunk, n);
+#ifdef RT_PROFILE
+            if (rt.dec.frames != frames0) {
+                /* the drain that completed a frame: start and end since the latest tick */
+                uint32_t base = tick_count() * HAL_PERIOD_CYCLES;
+                OCR5C = (uint16_t)(d0 - base);
+                PROF_STAMP(OCR5B, base);
+                GPIOR0 = (uint8_t)(tick_count() != handled);
+            }
+#endif
+        }
 
-        uint32_t now = tick_count();
-        if (now != handled) {
+        if (tick_count_lo() != (uint8_t)handled) {
+            uint32_t now = tick_count();
             uint32_t missed = now - handled - 1u;
             handled = now;
             /* Output phase: sensor read, raw→SI, the measurement stage, the law's
@@ -75,22 +100,36 @@ int main(void)
              * figure the 24 000-cycle budget is about; the command's own latency
              * shows in the round trip (docs/firmware.md). */
             uint32_t start = now * HAL_PERIOD_CYCLES;
+            PROF_STAMP(ICR3, start);
+#ifdef RT_PROFILE
+            uart_prof_take();
+#endif
+            if (uart_take_rx_losses()) rt_note_rx_loss(&rt);
             rt_raw_t raw = {0, 0, 0, 0};
             uint8_t err = 0;
             if (rt_source(&rt) == PROTO_SOURCE_REAL) err = sensors_read(&raw);
             rt_out_t o = rt_step(&rt, &raw, err);
+            PROF_STAMP(OCR3A, start);
             pwm_write(o.duty_lean, o.duty_drive);
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
+            PROF_STAMP(OCR3B, start);
             rt_report(&rt, busy_prev, missed, dl, dd);
+            PROF_STAMP(OCR3C, start);
             rt_adapt(&rt);
             busy_prev = cycles_now() - start;
+#ifdef RT_PROFILE
+            OCR5A = (uint16_t)busy_prev;
+            uint16_t isr = uart_prof_take();
+            GPIOR1 = (uint8_t)isr;        /* RX ISRs in the busy period */
+            GPIOR2 = (uint8_t)(isr >> 8); /* UDRE ISRs in the busy period */
+#endif
             continue;
         }
         /* Sleep until the next interrupt; sei immediately before sleep guarantees
          * that a wake-up interrupt arriving after the check is not missed. */
         cli();
-        if (tick_count() == handled && !uart_rx_pending()) {
+        if (tick_count_lo() == (uint8_t)handled && !uart_rx_ready(delims_seen)) {
             sleep_enable();
             sei();
             sleep_cpu();

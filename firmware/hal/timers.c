@@ -11,7 +11,8 @@
 #include <avr/interrupt.h>
 #include <avr/io.h>
 
-static volatile uint32_t ticks;
+volatile uint32_t hal_ticks;
+#define ticks hal_ticks
 
 ISR(TIMER1_COMPA_vect) { ticks++; }
 

@@ -9,6 +9,9 @@
 void tick_init(void);
 /* Ticks since boot (Timer1 compare matches), read atomically. */
 uint32_t tick_count(void);
+/* Its low byte, one load without cli: enough to see that a tick happened. */
+extern volatile uint32_t hal_ticks;
+static inline uint8_t tick_count_lo(void) { return *(volatile uint8_t *)&hal_ticks; }
 /* CPU cycles since boot, modulo 2^32: ticks · 24000 + TCNT1, consistent even when
  * the compare match is pending but not yet serviced. */
 uint32_t cycles_now(void);

@@ -189,5 +189,10 @@ void proto_decoder_init(proto_decoder_t *d);
 /* Feed one byte. Returns PROTO_OK with *msg filled when it completed a good frame,
  * the reason when it completed a bad one (also counted), and -1 otherwise. */
 int proto_decoder_feed(proto_decoder_t *d, uint8_t byte, proto_msg_t *msg);
+/* The same over a run of bytes: consumes them up to and including the first byte at
+ * which proto_decoder_feed would have returned something other than -1, stores that
+ * value in *result (-1 if none) and returns how many bytes it consumed. */
+uint16_t proto_decoder_take(proto_decoder_t *d, const uint8_t *bytes, uint16_t n, proto_msg_t *msg,
+                            int *result);
 
 #endif

@@ -186,8 +186,11 @@ static void dispatch(rt_t *rt)
 
 void rt_rx(rt_t *rt, const uint8_t *bytes, uint16_t n)
 {
-    for (uint16_t i = 0; i < n; i++) {
-        int r = proto_decoder_feed(&rt->dec, bytes[i], &rt->msg);
+    while (n != 0) {
+        int r;
+        uint16_t k = proto_decoder_take(&rt->dec, bytes, n, &rt->msg, &r);
+        bytes += k;
+        n = (uint16_t)(n - k);
         if (r == PROTO_OK) dispatch(rt);
         else if (r > 0) rt->sticky |= PROTO_ST_RX_ERROR;
     }
