@@ -5,11 +5,15 @@ Each period's SENSOR bytes enter UART0 at the period's start; every byte the chi
 comes back stamped with the cycle its stop bit left, so round trips are exact.
 
 Period boundaries are aligned to the firmware's own Timer1 tick (`prime`): the firmware
-owns its timing, so the host finds, by probing, the latest moment a SENSOR frame can
-start and still be used by the next tick, and starts each period `sensor_lead_cycles`
-before that. With that phase a step of up to ~24 000 − frame time − ACTUATOR time
-(~17 000 cycles) answers within the period that sent the sample; a slower step shows
-as a deadline miss, as it would on the bench.
+owns its timing, so the host finds, by probing, the latest SENSOR frame the next tick
+still uses — the one whose delimiter lands at the tick (the firmware decodes a frame at
+its delimiter and samples at the tick) — and starts each period, i.e. each SENSOR frame,
+`sensor_lead_cycles` before the tick. The default, 8 800 cycles, is the real-time loop's
+`RealtimeOptions.lead_s` (550 µs), so both modes model the same host timing: the frame
+(3 680 cycles on the wire) is in and decoded before the tick, and an answer counts when
+its last byte is back within the period, i.e. by 24 000 − 8 800 = 15 200 cycles after
+the tick (output phase + ACTUATOR encode + 3 520 wire cycles); a slower step shows as a
+deadline miss, as it would on the bench.
 """
 
 from __future__ import annotations
@@ -39,6 +43,10 @@ from hil.virtual_mega import (
 
 PERIOD_CYCLES = 24_000
 BYTE_CYCLES = 160  # 8N1 at 1 Mbaud
+SENSOR_FRAME_BYTES = 23  # COBS code + 21 payload + delimiter, fixed layout
+SENSOR_WIRE_CYCLES = SENSOR_FRAME_BYTES * BYTE_CYCLES
+# hil.loop.realtime.RealtimeOptions.lead_s (550 µs) in cycles: SENSOR start -> tick.
+DEFAULT_SENSOR_LEAD_CYCLES = 8_800
 BOOT_TIMEOUT_CYCLES = 16 * PERIOD_CYCLES  # HELLO comes ~72 000 cycles after reset
 PROBE_SEQ_BASE = 0xF000
 _OCR4A, _OCR4B, _PORTA = PWM_REGISTERS["OCR4A"][0], PWM_REGISTERS["OCR4B"][0], 0x22
@@ -52,14 +60,16 @@ class VirtualLockstepRig(LockstepRig):
         self,
         firmware: str | Path,
         *,
-        sensor_lead_cycles: int = 480,
+        sensor_lead_cycles: int = DEFAULT_SENSOR_LEAD_CYCLES,
         check_pwm: bool = True,
         reply_timeout_s: float = 1.0,
     ) -> None:
         super().__init__()
-        if not 0 <= sensor_lead_cycles < PERIOD_CYCLES // 2:
+        if not SENSOR_WIRE_CYCLES <= sensor_lead_cycles < PERIOD_CYCLES:
             raise ValueError(
-                f"sensor_lead_cycles: {sensor_lead_cycles} not in [0, {PERIOD_CYCLES // 2})"
+                f"sensor_lead_cycles: {sensor_lead_cycles} not in [{SENSOR_WIRE_CYCLES}, "
+                f"{PERIOD_CYCLES}) (SENSOR start to the firmware's tick; below the frame's "
+                "wire time it cannot arrive by the tick)"
             )
         self.firmware = Path(firmware)
         self.sensor_lead_cycles = sensor_lead_cycles
@@ -225,8 +235,11 @@ class VirtualLockstepRig(LockstepRig):
                 hi = mid
             else:
                 lo = mid
-        # Period start: the injection that just makes it, moved `lead` earlier.
-        d_start = hi + self.sensor_lead_cycles
+        # The injection that just makes it ends (delimiter) at the tick, to within the
+        # firmware's wake-up (tens of cycles); the period starts `lead` before the tick.
+        frame_cycles = frame_len * BYTE_CYCLES
+        d_tick = hi - frame_cycles
+        d_start = d_tick + self.sensor_lead_cycles
         start_phase = (a0 - d_start) % PERIOD_CYCLES
         skip = (start_phase - self._nominal) % PERIOD_CYCLES
         for r in self._advance(skip)[1]:
@@ -239,6 +252,7 @@ class VirtualLockstepRig(LockstepRig):
             "actuator_stamp_mod_period": a0 % PERIOD_CYCLES,
             "latest_sensor_start_before_actuator": hi,
             "period_start_mod_period": start_phase,
+            "tick_mod_period": (a0 - d_tick) % PERIOD_CYCLES,
             "sensor_lead_cycles": self.sensor_lead_cycles,
             "probes": n_probe,
         }

@@ -6,9 +6,15 @@ import pytest
 
 from hil.backends import DEFAULT_ELF
 from hil.backends.base import RigConfig, RigError
-from hil.backends.virtual_lockstep import PERIOD_CYCLES, VirtualLockstepRig
+from hil.backends.virtual_lockstep import (
+    DEFAULT_SENSOR_LEAD_CYCLES,
+    PERIOD_CYCLES,
+    SENSOR_WIRE_CYCLES,
+    VirtualLockstepRig,
+)
 from hil.loop.common import sensor_frame
-from hil.protocol import Actuator, Status
+from hil.loop.realtime import F_CPU_HZ, RealtimeOptions
+from hil.protocol import Actuator, Status, encode
 from plant_emulator import SensorReadings
 
 pytestmark = pytest.mark.skipif(not DEFAULT_ELF.is_file(), reason="firmware ELF not built")
@@ -40,6 +46,49 @@ def test_alignment_puts_the_sample_just_before_the_tick() -> None:
             assert 0 < rtt < 2 * PERIOD_CYCLES
 
 
+def _fresh_answers(lead: int, periods: int = 20) -> list[tuple[int, int]]:
+    """(seq, cycles from the SENSOR's first byte to the answer's last) of the answers
+    that used their own period's sample, PID armed, SENSOR `lead` before the tick."""
+    with VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=lead) as rig:
+        rig.configure(RigConfig(controller="pid", controller_id=0))
+        first, _ = sensor_frame(0, SensorReadings(200, 0, 0))
+        rig.prime(first)
+        rig.arm()
+        out = []
+        for seq in range(1, periods):
+            _, frame = sensor_frame(seq, SensorReadings(200, 0, 0))
+            io = rig.period([frame])
+            assert io.sensor_cycle is not None
+            for r in io.received:
+                if isinstance(r.msg, Actuator) and r.msg.seq == seq and r.cycle is not None:
+                    assert not r.msg.status & Status.STALE
+                    out.append((seq, r.cycle - io.sensor_cycle))
+        return out
+
+
+def test_lead_is_the_sensor_start_to_tick_time() -> None:
+    # Just above the wire time the frame still makes the tick of its period: the tick
+    # found by probing is not late by more than that margin ...
+    tight = _fresh_answers(SENSOR_WIRE_CYCLES + 300)
+    assert set(range(2, 20)) <= {s for s, _ in tight}
+    # ... nor early: the answer comes after the tick (SENSOR start + lead) plus its own
+    # wire time, and within PID's output phase (well under 8 000 cycles) after that.
+    answers = _fresh_answers(DEFAULT_SENSOR_LEAD_CYCLES)
+    assert set(range(2, 20)) <= {s for s, _ in answers}
+    act_wire = len(encode(Actuator(0, 0, 0, 0, 0))) * 160
+    for _, rtt in answers:
+        assert (
+            DEFAULT_SENSOR_LEAD_CYCLES + act_wire
+            < rtt
+            < DEFAULT_SENSOR_LEAD_CYCLES + act_wire + 8000
+        )
+
+
+def test_default_lead_is_the_realtime_loops() -> None:
+    assert round(RealtimeOptions().lead_s * F_CPU_HZ) == DEFAULT_SENSOR_LEAD_CYCLES
+    assert len(sensor_frame(0, SensorReadings(0, 0, 0))[1]) * 160 == SENSOR_WIRE_CYCLES
+
+
 def test_missing_firmware_is_a_rig_error(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(RigError, match="no such file"):
         VirtualLockstepRig(tmp_path / "nope.elf").open()
@@ -48,3 +97,7 @@ def test_missing_firmware_is_a_rig_error(tmp_path) -> None:  # type: ignore[no-u
 def test_lead_is_validated() -> None:
     with pytest.raises(ValueError, match="sensor_lead_cycles"):
         VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=-1)
+    with pytest.raises(ValueError, match=r"sensor_lead_cycles.*wire time"):
+        VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=SENSOR_WIRE_CYCLES - 1)
+    with pytest.raises(ValueError, match="sensor_lead_cycles"):
+        VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=PERIOD_CYCLES)
