@@ -216,6 +216,21 @@ def read_until(port: serial.Serial, token: bytes, limit: float = 5.0) -> bytes:
     return got
 
 
+FLASHED_BANNER = b"FLASHED-FIXTURE-42\n"
+
+
+def read_banner(port: serial.Serial, limit: float = 10.0) -> bytes:
+    """Up to the first complete banner line. The line being sent while the client
+    configures its speed may arrive garbled (the harness garbles a baud mismatch, as a
+    real UART would, and pyserial sets 115200 only after open): the fixture repeats
+    the banner every 50 ms, so read until the one clean line or the limit."""
+    got = b""
+    deadline = time.monotonic() + limit
+    while FLASHED_BANNER not in got and time.monotonic() < deadline:
+        got += port.read(max(1, port.in_waiting))
+    return got
+
+
 def test_realtime_echo_over_pyserial_and_reset_on_open() -> None:
     with RealtimeMega.start(FX / "echo.elf") as m:
         with serial.Serial(m.pty_path, 1_000_000, timeout=2) as s:
@@ -307,11 +322,11 @@ def test_avrdude_flashes_through_the_real_bootloader(tmp_path: Path) -> None:
         assert "flash verified" in r.stderr
         # Re-opening resets into the bootloader, which starts the app after its wait.
         with serial.Serial(m.pty_path, 115200, timeout=1) as s:
-            assert b"FLASHED-FIXTURE-42\n" in read_until(s, b"42\n", limit=10)
+            assert FLASHED_BANNER in read_banner(s)
     assert image.stat().st_size == 256 * 1024
     # The flash survives into a new harness process.
     with (
         RealtimeMega.start(bootloader=BOOTLOADER, flash_image=image) as m,
         serial.Serial(m.pty_path, 115200, timeout=1) as s,
     ):
-        assert b"FLASHED-FIXTURE-42\n" in read_until(s, b"42\n", limit=10)
+        assert FLASHED_BANNER in read_banner(s)
