@@ -51,7 +51,7 @@ from hil.loop.common import (
     timing_summary,
 )
 from hil.mqtt.ring import active as telemetry_ring
-from hil.protocol import Ack, Actuator, Config, ConfigOp, Fault, Status, encode
+from hil.protocol import Ack, Actuator, Config, ConfigOp, Fault, FaultCode, Status, encode
 from hil.rt import RealtimeSettings, TickScheduler, realtime_context
 from hil.trace import Trace, TraceBuilder
 
@@ -90,6 +90,17 @@ class RealtimeResult:
     error: str | None
     stopped: str  # "duration", "fallen", "error"
     faults: list[dict[str, Any]] = field(default_factory=list)
+
+
+# A wake-up this late (two periods) starves the firmware of samples: its timeout fires
+# on the third period without one. A timeout within a few ticks of such a stall is
+# blamed on the host.
+STALL_S = 2 * 0.0015
+STALL_BLAME_TICKS = 6
+
+
+class HostStallError(RigError):
+    """The host, not the rig, broke the real-time contract."""
 
 
 class PhaseTracker:
@@ -197,6 +208,26 @@ def run_realtime(
         faults.append({"t": t, "code": m.code, "detail": m.detail})
         rig.log.faults.append((t, m))
 
+    # A firmware sensor timeout that the host caused by stalling (a VM pause, a page
+    # fault storm: HOST_TIMING notes) is an infrastructure fault, not a verdict on the
+    # firmware: the run ends as `error`. Deliberate stream faults (FaultInjection drop /
+    # stop) are the test itself and keep their verdict.
+    stream_faults_injected = opt.faults is not None and (
+        bool(opt.faults.drop_ticks) or opt.faults.drop_rate > 0 or opt.faults.stop_from is not None
+    )
+    last_stall: tuple[int, int] | None = None  # (tick, lateness ns) of the latest stall
+
+    def host_stall_check(k: int, m: Fault) -> None:
+        if m.code != FaultCode.SENSOR_TIMEOUT or stream_faults_injected or last_stall is None:
+            return
+        k_stall, late_ns = last_stall
+        if k - k_stall <= STALL_BLAME_TICKS:
+            raise HostStallError(
+                f"host stalled {late_ns / 1e6:.1f} ms at tick {k_stall}: the firmware's "
+                f"sensor timeout fired at tick {k} (infrastructure, not the firmware under "
+                "test; the real-time loop cannot promise hard real time on this host)"
+            )
+
     with realtime_context(opt.settings) as applied:
         try:
             # -- pre-roll: stream the frozen initial sample, find the phase, arm --------
@@ -274,6 +305,8 @@ def run_realtime(
             # -- the run ----------------------------------------------------------------
             for k in range(total):
                 tick = sched.wait(fd, pump)
+                if tick.skipped or tick.lateness_s > STALL_S:
+                    last_stall = (k, tick.wake_ns - tick.deadline_ns)
                 rd = plant.sensor_readings()
                 st0 = plant.state
                 t = st0.t
@@ -313,6 +346,7 @@ def run_realtime(
                             late_answers += 1
                     elif isinstance(m, Fault):
                         note_fault(t, m)
+                        host_stall_check(k, m)
                 hold.advance()
                 if pending is not None:
                     pending.deadline_miss = not pending_answered

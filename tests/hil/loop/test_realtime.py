@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,8 @@ def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
     m = json.loads(meta.read_text())
     rt = m["loop"]["realtime"]
     tr = Trace.load(rec.trace_dir)
+    if (m.get("error") or "").startswith("host stalled"):
+        pytest.skip(f"the real-time run was cut by this host, not the rig: {m['error']}")
     assert m.get("error") is None, m.get("error")
     # Behaviour, not timing: every processed tick logged with a finite lateness, the
     # counters agree with the columns, the scheduling mode is recorded.
@@ -107,3 +110,30 @@ def test_phase_tracker_shifts_only_beyond_tolerance() -> None:
     got = [t.note(10 * p + 300_000, 0) for _ in range(4)]
     assert got[3] == pytest.approx(-200_000, abs=1)
     assert not math.isnan(got[3])
+
+
+def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict() -> None:
+    # Stall the loop itself for 12 ms (8 periods) from its progress callback, which it
+    # calls from inside the loop: no SENSOR goes out, the firmware's 3-period timeout
+    # fires and cuts the motors. That is the host's fault, so the run is `error`.
+    rig, sc = _rig_and_scenario()
+    stalled: list[int] = []
+
+    def progress(done: int, total: int) -> None:
+        if done > 0 and not stalled:
+            stalled.append(done)
+            t_end = time.monotonic() + 0.012
+            while time.monotonic() < t_end:
+                pass
+
+    try:
+        res = run_realtime(
+            rig, sc, ticks=2000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
+        )
+    finally:
+        rig.close()
+    assert stalled
+    assert res.stopped == "error"
+    assert res.error is not None and "host stalled" in res.error, res.error
+    assert any(f["code"] == 1 for f in res.faults)  # SENSOR_TIMEOUT reached the host
+    assert 0 < len(res.trace) < 2000
