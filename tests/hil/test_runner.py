@@ -115,9 +115,10 @@ def test_paper_variant_is_driven_by_the_laws_torque(tmp_path) -> None:  # type: 
 @needs_elf
 @pytest.mark.xfail(
     strict=True,
-    reason="firmware today: RIBTC's step takes ~70-90k cycles (> the 24k budget, "
-    "docs/controllers.md) and no law holds the rig plant (stall-form duty map clamps "
-    "near 0.19, flywheel free speed ~16 rad/s); strict, so a fixed firmware shows as XPASS",
+    reason="firmware today: RIBTC balances in the image, but its whole control period "
+    "(output + adaptation + measurement stage + receive/transmit, ~26 k CPU cycles) "
+    "overruns the 24 000-cycle budget, so every answer misses its deadline and the "
+    "cycles/deadline criteria fail (docs/firmware.md); strict, so a fix shows as XPASS",
 )
 def test_ribtc_firmware_balances_in_the_virtual_mega(tmp_path) -> None:  # type: ignore[no-untyped-def]
     rec = run_scenario("balance", backend="virtual", out_dir=tmp_path)
