@@ -72,9 +72,13 @@ int main(void)
             uint16_t frames0 = rt.dec.frames;
             uint32_t d0 = cycles_now();
 #endif
-            uint8_t chunk[32];
+            /* Straight from the ring (no copy): at most two runs, split at its end. */
+            const uint8_t *run;
             uint8_t n;
-            while ((n = uart_read(chunk, sizeof chunk)) != 0) rt_rx(&rt, chunk, n);
+            while ((n = uart_peek(&run)) != 0) {
+                rt_rx(&rt, run, n);
+                uart_consume(n);
+            }
 #ifdef RT_PROFILE
             if (rt.dec.frames != frames0) {
                 /* the drain that completed a frame: start and end since the latest tick */

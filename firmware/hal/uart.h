@@ -15,6 +15,11 @@ extern volatile uint8_t uart_rx_head, uart_rx_tail, uart_rx_delims;
 void uart_init(void);
 /* Pop up to `max` received bytes into `out`; returns how many. */
 uint8_t uart_read(uint8_t *out, uint8_t max);
+/* Zero-copy receive: *data points at the oldest received bytes in the ring, the
+ * return value is how many are contiguous there (0: none). They stay valid until
+ * uart_consume(n), which releases the first n of them to the RX ISR. */
+uint8_t uart_peek(const uint8_t **data);
+void uart_consume(uint8_t n);
 /* 1 if the received bytes are worth a pass through the decoder: a delimiter arrived
  * since `delims_seen` (a uart_rx_delims value), or the ring is half full (a stream
  * without delimiters must still drain: the decoder drops it as too long). Inline: it
