@@ -5,10 +5,6 @@
 
 #ifdef __AVR__
 #include <avr/pgmspace.h>
-#define CRC_TAB(i) pgm_read_word(&crc_tab[i])
-#else
-#define PROGMEM
-#define CRC_TAB(i) crc_tab[i]
 #endif
 
 #if PROTO_MAX_PAYLOAD >= 254
@@ -24,57 +20,85 @@
 #define HDR 2u
 #define CRC_LEN 2u
 
-/* CRC-16/CCITT-FALSE by a 256-entry table (flash on the AVR): one lookup per byte,
- * ~15 cycles against ~30 for avr-libc's _crc_xmodem_update and ~100 for the bit
- * loop. Every frame in and out pays it inside the period, so it is worth 512 B of
- * flash. Generated from the bit loop (poly 0x1021, MSB first); the golden vectors pin
- * it on both targets. */
-static const uint16_t crc_tab[256] PROGMEM = {
-    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
-    0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF,
-    0x1231, 0x0210, 0x3273, 0x2252, 0x52B5, 0x4294, 0x72F7, 0x62D6,
-    0x9339, 0x8318, 0xB37B, 0xA35A, 0xD3BD, 0xC39C, 0xF3FF, 0xE3DE,
-    0x2462, 0x3443, 0x0420, 0x1401, 0x64E6, 0x74C7, 0x44A4, 0x5485,
-    0xA56A, 0xB54B, 0x8528, 0x9509, 0xE5EE, 0xF5CF, 0xC5AC, 0xD58D,
-    0x3653, 0x2672, 0x1611, 0x0630, 0x76D7, 0x66F6, 0x5695, 0x46B4,
-    0xB75B, 0xA77A, 0x9719, 0x8738, 0xF7DF, 0xE7FE, 0xD79D, 0xC7BC,
-    0x48C4, 0x58E5, 0x6886, 0x78A7, 0x0840, 0x1861, 0x2802, 0x3823,
-    0xC9CC, 0xD9ED, 0xE98E, 0xF9AF, 0x8948, 0x9969, 0xA90A, 0xB92B,
-    0x5AF5, 0x4AD4, 0x7AB7, 0x6A96, 0x1A71, 0x0A50, 0x3A33, 0x2A12,
-    0xDBFD, 0xCBDC, 0xFBBF, 0xEB9E, 0x9B79, 0x8B58, 0xBB3B, 0xAB1A,
-    0x6CA6, 0x7C87, 0x4CE4, 0x5CC5, 0x2C22, 0x3C03, 0x0C60, 0x1C41,
-    0xEDAE, 0xFD8F, 0xCDEC, 0xDDCD, 0xAD2A, 0xBD0B, 0x8D68, 0x9D49,
-    0x7E97, 0x6EB6, 0x5ED5, 0x4EF4, 0x3E13, 0x2E32, 0x1E51, 0x0E70,
-    0xFF9F, 0xEFBE, 0xDFDD, 0xCFFC, 0xBF1B, 0xAF3A, 0x9F59, 0x8F78,
-    0x9188, 0x81A9, 0xB1CA, 0xA1EB, 0xD10C, 0xC12D, 0xF14E, 0xE16F,
-    0x1080, 0x00A1, 0x30C2, 0x20E3, 0x5004, 0x4025, 0x7046, 0x6067,
-    0x83B9, 0x9398, 0xA3FB, 0xB3DA, 0xC33D, 0xD31C, 0xE37F, 0xF35E,
-    0x02B1, 0x1290, 0x22F3, 0x32D2, 0x4235, 0x5214, 0x6277, 0x7256,
-    0xB5EA, 0xA5CB, 0x95A8, 0x8589, 0xF56E, 0xE54F, 0xD52C, 0xC50D,
-    0x34E2, 0x24C3, 0x14A0, 0x0481, 0x7466, 0x6447, 0x5424, 0x4405,
-    0xA7DB, 0xB7FA, 0x8799, 0x97B8, 0xE75F, 0xF77E, 0xC71D, 0xD73C,
-    0x26D3, 0x36F2, 0x0691, 0x16B0, 0x6657, 0x7676, 0x4615, 0x5634,
-    0xD94C, 0xC96D, 0xF90E, 0xE92F, 0x99C8, 0x89E9, 0xB98A, 0xA9AB,
-    0x5844, 0x4865, 0x7806, 0x6827, 0x18C0, 0x08E1, 0x3882, 0x28A3,
-    0xCB7D, 0xDB5C, 0xEB3F, 0xFB1E, 0x8BF9, 0x9BD8, 0xABBB, 0xBB9A,
-    0x4A75, 0x5A54, 0x6A37, 0x7A16, 0x0AF1, 0x1AD0, 0x2AB3, 0x3A92,
-    0xFD2E, 0xED0F, 0xDD6C, 0xCD4D, 0xBDAA, 0xAD8B, 0x9DE8, 0x8DC9,
-    0x7C26, 0x6C07, 0x5C64, 0x4C45, 0x3CA2, 0x2C83, 0x1CE0, 0x0CC1,
-    0xEF1F, 0xFF3E, 0xCF5D, 0xDF7C, 0xAF9B, 0xBFBA, 0x8FD9, 0x9FF8,
-    0x6E17, 0x7E36, 0x4E55, 0x5E74, 0x2E93, 0x3EB2, 0x0ED1, 0x1EF0,
-};
+/* CRC-16/CCITT-FALSE by a 256-entry table (flash on the AVR). Every frame in and
+ * out pays it inside the period, so it is worth the flash. Generated from the bit
+ * loop (poly 0x1021, MSB first); the golden vectors pin it on both targets. */
+#define CRC_TABLE(X) \
+    X(0x0000) X(0x1021) X(0x2042) X(0x3063) X(0x4084) X(0x50A5) X(0x60C6) X(0x70E7) \
+    X(0x8108) X(0x9129) X(0xA14A) X(0xB16B) X(0xC18C) X(0xD1AD) X(0xE1CE) X(0xF1EF) \
+    X(0x1231) X(0x0210) X(0x3273) X(0x2252) X(0x52B5) X(0x4294) X(0x72F7) X(0x62D6) \
+    X(0x9339) X(0x8318) X(0xB37B) X(0xA35A) X(0xD3BD) X(0xC39C) X(0xF3FF) X(0xE3DE) \
+    X(0x2462) X(0x3443) X(0x0420) X(0x1401) X(0x64E6) X(0x74C7) X(0x44A4) X(0x5485) \
+    X(0xA56A) X(0xB54B) X(0x8528) X(0x9509) X(0xE5EE) X(0xF5CF) X(0xC5AC) X(0xD58D) \
+    X(0x3653) X(0x2672) X(0x1611) X(0x0630) X(0x76D7) X(0x66F6) X(0x5695) X(0x46B4) \
+    X(0xB75B) X(0xA77A) X(0x9719) X(0x8738) X(0xF7DF) X(0xE7FE) X(0xD79D) X(0xC7BC) \
+    X(0x48C4) X(0x58E5) X(0x6886) X(0x78A7) X(0x0840) X(0x1861) X(0x2802) X(0x3823) \
+    X(0xC9CC) X(0xD9ED) X(0xE98E) X(0xF9AF) X(0x8948) X(0x9969) X(0xA90A) X(0xB92B) \
+    X(0x5AF5) X(0x4AD4) X(0x7AB7) X(0x6A96) X(0x1A71) X(0x0A50) X(0x3A33) X(0x2A12) \
+    X(0xDBFD) X(0xCBDC) X(0xFBBF) X(0xEB9E) X(0x9B79) X(0x8B58) X(0xBB3B) X(0xAB1A) \
+    X(0x6CA6) X(0x7C87) X(0x4CE4) X(0x5CC5) X(0x2C22) X(0x3C03) X(0x0C60) X(0x1C41) \
+    X(0xEDAE) X(0xFD8F) X(0xCDEC) X(0xDDCD) X(0xAD2A) X(0xBD0B) X(0x8D68) X(0x9D49) \
+    X(0x7E97) X(0x6EB6) X(0x5ED5) X(0x4EF4) X(0x3E13) X(0x2E32) X(0x1E51) X(0x0E70) \
+    X(0xFF9F) X(0xEFBE) X(0xDFDD) X(0xCFFC) X(0xBF1B) X(0xAF3A) X(0x9F59) X(0x8F78) \
+    X(0x9188) X(0x81A9) X(0xB1CA) X(0xA1EB) X(0xD10C) X(0xC12D) X(0xF14E) X(0xE16F) \
+    X(0x1080) X(0x00A1) X(0x30C2) X(0x20E3) X(0x5004) X(0x4025) X(0x7046) X(0x6067) \
+    X(0x83B9) X(0x9398) X(0xA3FB) X(0xB3DA) X(0xC33D) X(0xD31C) X(0xE37F) X(0xF35E) \
+    X(0x02B1) X(0x1290) X(0x22F3) X(0x32D2) X(0x4235) X(0x5214) X(0x6277) X(0x7256) \
+    X(0xB5EA) X(0xA5CB) X(0x95A8) X(0x8589) X(0xF56E) X(0xE54F) X(0xD52C) X(0xC50D) \
+    X(0x34E2) X(0x24C3) X(0x14A0) X(0x0481) X(0x7466) X(0x6447) X(0x5424) X(0x4405) \
+    X(0xA7DB) X(0xB7FA) X(0x8799) X(0x97B8) X(0xE75F) X(0xF77E) X(0xC71D) X(0xD73C) \
+    X(0x26D3) X(0x36F2) X(0x0691) X(0x16B0) X(0x6657) X(0x7676) X(0x4615) X(0x5634) \
+    X(0xD94C) X(0xC96D) X(0xF90E) X(0xE92F) X(0x99C8) X(0x89E9) X(0xB98A) X(0xA9AB) \
+    X(0x5844) X(0x4865) X(0x7806) X(0x6827) X(0x18C0) X(0x08E1) X(0x3882) X(0x28A3) \
+    X(0xCB7D) X(0xDB5C) X(0xEB3F) X(0xFB1E) X(0x8BF9) X(0x9BD8) X(0xABBB) X(0xBB9A) \
+    X(0x4A75) X(0x5A54) X(0x6A37) X(0x7A16) X(0x0AF1) X(0x1AD0) X(0x2AB3) X(0x3A92) \
+    X(0xFD2E) X(0xED0F) X(0xDD6C) X(0xCD4D) X(0xBDAA) X(0xAD8B) X(0x9DE8) X(0x8DC9) \
+    X(0x7C26) X(0x6C07) X(0x5C64) X(0x4C45) X(0x3CA2) X(0x2C83) X(0x1CE0) X(0x0CC1) \
+    X(0xEF1F) X(0xFF3E) X(0xCF5D) X(0xDF7C) X(0xAF9B) X(0xBFBA) X(0x8FD9) X(0x9FF8) \
+    X(0x6E17) X(0x7E36) X(0x4E55) X(0x5E74) X(0x2E93) X(0x3EB2) X(0x0ED1) X(0x1EF0) \
 
-static inline uint16_t crc_byte(uint16_t crc, uint8_t b)
+#ifdef __AVR__
+/* The table split into high and low bytes, each 256-aligned in flash so that the
+ * index is the low byte of Z and the table the high byte: 15 cycles a byte in the
+ * loop below, against ~23 for the C lookup of a word table and ~100 for the bit
+ * loop. lpm reaches the first 64 KiB, where .progmem sits (right after the vectors). */
+#define CRC_HI(v) (uint8_t)((v) >> 8),
+#define CRC_LO(v) (uint8_t)((v)&0xFF),
+static const uint8_t crc_hi[256] PROGMEM __attribute__((aligned(256))) = {CRC_TABLE(CRC_HI)};
+static const uint8_t crc_lo[256] PROGMEM __attribute__((aligned(256))) = {CRC_TABLE(CRC_LO)};
+
+uint16_t proto_crc16(const uint8_t *data, uint8_t len)
 {
-    return (uint16_t)((uint16_t)(crc << 8) ^ CRC_TAB((uint8_t)((crc >> 8) ^ b)));
+    uint8_t hi = 0xFF, lo = 0xFF;
+    if (len == 0) return 0xFFFFu;
+    /* crc' = (crc << 8) ^ T[(crc >> 8) ^ b]: new high = old low ^ T_hi[i], new
+     * low = T_lo[i]. */
+    __asm__ volatile("1: ld   r30, %a[p]+\n"
+                     "   eor  r30, %[hi]\n"
+                     "   ldi  r31, hi8(%[th])\n"
+                     "   lpm  %[hi], Z\n"
+                     "   eor  %[hi], %[lo]\n"
+                     "   ldi  r31, hi8(%[tl])\n"
+                     "   lpm  %[lo], Z\n"
+                     "   dec  %[n]\n"
+                     "   brne 1b\n"
+                     : [hi] "+&r"(hi), [lo] "+&r"(lo), [p] "+x"(data), [n] "+&r"(len)
+                     : [th] "i"(crc_hi), [tl] "i"(crc_lo)
+                     : "r30", "r31", "memory");
+    return (uint16_t)(((uint16_t)hi << 8) | lo);
 }
+#else
+#define CRC_WORD(v) v,
+static const uint16_t crc_tab[256] = {CRC_TABLE(CRC_WORD)};
 
 uint16_t proto_crc16(const uint8_t *data, uint8_t len)
 {
     uint16_t crc = 0xFFFFu;
-    for (const uint8_t *end = data + len; data != end; data++) crc = crc_byte(crc, *data);
+    for (const uint8_t *end = data + len; data != end; data++)
+        crc = (uint16_t)((uint16_t)(crc << 8) ^ crc_tab[(uint8_t)((crc >> 8) ^ *data)]);
     return crc;
 }
+#endif
 
 /* ---- little-endian field access ------------------------------------------ */
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
@@ -262,19 +286,22 @@ static proto_err_t decode_hello(const uint8_t *p, uint8_t n, proto_hello_t *h)
 
 proto_err_t proto_decode_frame(uint8_t *frame, uint8_t len, proto_msg_t *msg)
 {
-    /* COBS decode in place: the write index never passes the read index. */
-    uint8_t in = 0, n = 0;
-    while (in < len) {
-        uint8_t code = frame[in];
-        if (code == 0 || (uint16_t)in + code > len) return PROTO_ERR_COBS;
-        /* pointers, not indices: this loop runs for every byte received */
-        const uint8_t *src = frame + in + 1, *end = frame + in + code;
-        uint8_t *dst = frame + n;
-        while (src != end) *dst++ = *src++;
-        n = (uint8_t)(n + code - 1u);
-        in = (uint8_t)(in + code);
-        if (code != 0xFF && in < len) frame[n++] = 0;
+    /* COBS decode in place: the write pointer never passes the read pointer. Byte
+     * counts in uint8_t and pointers, not indices: this loop runs for every byte
+     * received, and avr-gcc widens index arithmetic to 16 bits. */
+    const uint8_t *r = frame;
+    uint8_t *w = frame;
+    uint8_t rem = len;
+    while (rem != 0) {
+        uint8_t code = *r++;
+        rem--;
+        uint8_t k = (uint8_t)(code - 1u);
+        if (code == 0 || k > rem) return PROTO_ERR_COBS;
+        rem = (uint8_t)(rem - k);
+        for (; k != 0; k--) *w++ = *r++;
+        if (code != 0xFF && rem != 0) *w++ = 0;
     }
+    uint8_t n = (uint8_t)(w - frame);
     if (n < HDR + CRC_LEN) return PROTO_ERR_SHORT;
     uint8_t body = (uint8_t)(n - CRC_LEN);
     if (get_u16(frame + body) != proto_crc16(frame, body)) return PROTO_ERR_CRC;
@@ -340,26 +367,38 @@ static void count(proto_decoder_t *d, proto_err_t e)
 uint16_t proto_decoder_take(proto_decoder_t *d, const uint8_t *bytes, uint16_t n, proto_msg_t *msg,
                             int *result)
 {
-    /* proto_decoder_feed byte for byte, with the runs between delimiters copied in
-     * one loop: the per-byte call was most of a frame's receive cost on the AVR. */
+    /* proto_decoder_feed byte for byte, with the runs between delimiters copied in a
+     * loop counted down in uint8_t (the room left in the buffer): ~10 cycles a byte
+     * on the AVR, where the per-byte call was most of a frame's receive cost. */
     const uint8_t *p = bytes, *end = bytes + n;
     while (p != end) {
-        uint8_t b = *p++;
-        if (b == 0x00) {
+        if (*p == 0x00) {
+            p++;
             *result = proto_decoder_feed(d, 0x00, msg);
             if (*result != -1) return (uint16_t)(p - bytes);
             continue;
         }
-        if (d->overflow) continue;
-        if (d->len >= PROTO_MAX_FRAME - 1u) {
+        if (d->overflow) { /* dropping until the next delimiter */
+            while (p != end && *p != 0x00) p++;
+            continue;
+        }
+        uint8_t room = (uint8_t)(PROTO_MAX_FRAME - 1u - d->len);
+        if (room == 0) { /* the delimiter is not stored */
+            p++;
             d->overflow = 1;
             count(d, PROTO_ERR_TOO_LONG);
             *result = PROTO_ERR_TOO_LONG;
             return (uint16_t)(p - bytes);
         }
-        uint8_t *dst = d->buf + d->len, *lim = d->buf + (PROTO_MAX_FRAME - 1u);
-        *dst++ = b;
-        while (p != end && *p != 0x00 && dst != lim) *dst++ = *p++;
+        uint16_t left = (uint16_t)(end - p);
+        uint8_t k = left < room ? (uint8_t)left : room;
+        uint8_t *dst = d->buf + d->len;
+        do {
+            uint8_t b = *p;
+            if (b == 0x00) break;
+            p++;
+            *dst++ = b;
+        } while (--k != 0);
         d->len = (uint8_t)(dst - d->buf);
     }
     *result = -1;
