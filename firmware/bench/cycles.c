@@ -13,6 +13,7 @@
 
 #include "control/controller.h"
 #include "control/fx.h"
+#include "control/laws.h"
 #include "runtime/actuation.h"
 #include "runtime/convert.h"
 #include "runtime/estimator.h"
@@ -81,7 +82,8 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
     if (set_index2 >= 0) ctl_set_param(&ctl, (uint8_t)set_index2, set_value2);
     lcg = 12345u;
 #ifdef RB_PROFILE
-    uint16_t pmax[7] = {0};
+    /* per adaptation slot (the pending mask's lowest bit: q, m, v, r) */
+    uint16_t pmax[5][7] = {{0}};
 #endif
     for (uint16_t n = 0; n < STEPS; ++n) {
         ctl_meas_t m;
@@ -94,6 +96,10 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
         uint16_t t0 = TCNT1;
         float tau = ctl_step(&ctl, &m);
         uint16_t t1 = TCNT1;
+#ifdef RB_PROFILE
+        uint8_t pend = ctl.u.ribtc.pending;
+        uint8_t slot = (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+#endif
         ctl_adapt(&ctl);
         uint16_t t2 = TCNT1;
         sink = tau;
@@ -118,18 +124,33 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
             for (uint8_t i = 0; i < 7; ++i) {
                 if (i == 3) continue;
                 uint16_t dt = (uint16_t)(rb_prof[i + 1] - rb_prof[i]);
-                if (rb_prof[i] && rb_prof[i + 1] && dt > pmax[i]) pmax[i] = dt;
+                if (rb_prof[i] && rb_prof[i + 1] && dt > pmax[slot][i]) pmax[slot][i] = dt;
             }
 #endif
     }
 #ifdef RB_PROFILE
+    /* "<run>_phase<i>" over all slots, "<run>_<slot>_phase<i>" per slot (q m v r,
+     * "none" when the mask had no bit) */
+    static const char slot_name[5] = {'q', 'm', 'v', 'r', 'n'};
     if (id == CTL_RIBTC)
         for (uint8_t i = 0; i < 7; ++i) {
+            uint16_t all = 0;
+            for (uint8_t s = 0; s < 5; ++s) {
+                if (pmax[s][i] > all) all = pmax[s][i];
+                put_s(name);
+                put_c('_');
+                put_c(slot_name[s]);
+                put_s("_phase");
+                put_c((char)('0' + i));
+                put_c(' ');
+                put_u(pmax[s][i]);
+                put_c('\r');
+            }
             put_s(name);
             put_s("_phase");
             put_c((char)('0' + i));
             put_c(' ');
-            put_u(pmax[i]);
+            put_u(all);
             put_c('\r');
         }
 #endif
@@ -201,8 +222,28 @@ int main(void)
             s = s * 1664525u + 1013904223u;
             int16_t a = (int16_t)(s >> 16), b = (int16_t)s;
             bad += fx_mul(a, b) != fx_mul_c(a, b);
+            /* RIBTC's unsigned inline product, same pairs read unsigned */
+            bad += fx_umul_hw((uint16_t)a, (uint16_t)b) != fx_umul((uint16_t)a, (uint16_t)b);
         }
+        for (uint8_t i = 0; i < sizeof edge / sizeof edge[0]; ++i)
+            for (uint8_t j = 0; j < sizeof edge / sizeof edge[0]; ++j)
+                bad += fx_umul_hw((uint16_t)edge[i], (uint16_t)edge[j]) !=
+                       fx_umul((uint16_t)edge[i], (uint16_t)edge[j]);
         put_s("fx_mul_mismatch ");
+        put_u(bad);
+        put_c('\r');
+    }
+    {
+        /* RIBTC's specialised 1/v (byte products in place of variable shifts) against
+         * the generic pseudo-float path on the chip, where int is 16 bits: the same
+         * sweep as the host test (every normalising shift, both branches). */
+        uint16_t bad = 0;
+        for (int32_t v = (int32_t)(0.02 * 536870912.0); v <= 3L * 536870912L; v += 199999)
+            bad += ribtc_recip_w(v) != ribtc_recip_w_ref(v);
+        for (uint8_t s = 23; s <= 30; ++s)
+            for (int32_t v = (1L << s) - (s > 23 ? 40 : 0); v <= (1L << s) + 40; ++v)
+                bad += ribtc_recip_w(v) != ribtc_recip_w_ref(v);
+        put_s("rb_recip_mismatch ");
         put_u(bad);
         put_c('\r');
     }

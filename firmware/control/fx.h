@@ -179,6 +179,52 @@ static inline int16_t fx_exp_neg_q24(uint32_t s)
     return (int16_t)((uint16_t)((p + (1ul << 16)) >> 16) >> 1);
 }
 
+/* unsigned 16 x 16 -> 32, exact, four inline MULs on the AVR (~14 cycles; fx_umul's
+ * C product becomes a call to __umulhisi3 plus argument moves, ~40). Same result as
+ * fx_umul on every input (on-chip check in firmware/bench/cycles.c). */
+#ifdef __AVR__
+static inline uint32_t fx_umul_hw(uint16_t a, uint16_t b)
+{
+    uint32_t r;
+    uint8_t z;
+    __asm__("clr   %1\n\t"
+            "mul   %A2, %A3\n\t" /* aL·bL */
+            "movw  %A0, r0\n\t"
+            "mul   %B2, %B3\n\t" /* aH·bH */
+            "movw  %C0, r0\n\t"
+            "mul   %B2, %A3\n\t" /* aH·bL */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "mul   %A2, %B3\n\t" /* aL·bH */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "clr   __zero_reg__"
+            : "=&r"(r), "=&r"(z)
+            : "r"(a), "r"(b));
+    return r;
+}
+#else
+static inline uint32_t fx_umul_hw(uint16_t a, uint16_t b) { return fx_umul(a, b); }
+#endif
+
+/* fx_exp_neg_q24 bit for bit, with the final product on fx_umul_hw (the forward pass
+ * of RIBTC runs it 8 times a period). */
+static inline int16_t fx_exp_neg_q24_hw(uint32_t s)
+{
+    uint8_t n = (uint8_t)(s >> 24);
+    if (n >= 16) return 0;
+    uint8_t i = (uint8_t)(s >> 16);
+    uint8_t frac = (uint8_t)(s >> 8);
+    uint16_t lo = FX_READ_U16(&fx_exp_frac[i]);
+    uint16_t hi = FX_READ_U16(&fx_exp_frac[i + 1]);
+    uint16_t ef = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * (uint16_t)frac + 128u) >> 8));
+    uint16_t en = FX_READ_U16(&fx_exp_whole[n]);
+    uint32_t p = fx_umul_hw(ef, en);
+    return (int16_t)((uint16_t)((p + (1ul << 16)) >> 16) >> 1);
+}
+
 /* ---- pseudo-float: value = m·2^e, m in [2^15, 2^16) (or m = 0 for zero) ----------
  * Used for the few scalars per step whose range is too wide for a fixed format (the
  * learning rates): a 16-bit mantissa, exact 16x16 products, a table reciprocal,

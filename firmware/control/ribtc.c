@@ -348,7 +348,9 @@ int16_t ribtc_recip_w(int32_t v_st) { return recip_w_fx(v_st); }
  * of v's bits: high word × w plus (low word × w) >> 16, in Q.22. */
 static int16_t rb_recip_update(int32_t v_st, int16_t w)
 {
-    int32_t vw = fx_mul(fx_hi16(v_st), w) + (int32_t)(fx_umul((uint16_t)v_st, (uint16_t)w) >> 16);
+    /* w > 0 (1/v ≤ 50 in Q6.9), so the signed·unsigned inline product is the exact
+     * unsigned one (avr-gcc calls __umulhisi3 for fx_umul) */
+    int32_t vw = fx_mul(fx_hi16(v_st), w) + (int32_t)((uint32_t)fx_mulsu(w, (uint16_t)v_st) >> 16);
     int32_t e = (1l << 23) - vw; /* 2 - v·w, Q.22 */
     int16_t e14 = (int16_t)(e >> 8);
     if (e14 < 16384 - 64 || e14 > 16384 + 64) return recip_w_fx(v_st);
@@ -401,7 +403,7 @@ static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
 }
 
 /* ∂y/∂m = 2bψ·d/v (Q6.9) into G->gm; returns ‖·‖² in Q.10. */
-static uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_grad_t *G)
+static __attribute__((noinline)) uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_grad_t *G)
 {
     const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
@@ -415,7 +417,7 @@ static uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_grad_t *G)
 }
 
 /* ∂y/∂v = 2bψ·d²/v (Q6.9) into G->gv; returns ‖·‖² in Q.10. */
-static uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
+static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
 {
     const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
@@ -430,7 +432,7 @@ static uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
 }
 
 /* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs G->gm) into G->gh; returns ‖h‖² in Q.10. */
-static uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_grad_t *G)
+static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_grad_t *G)
 {
     uint32_t n = 0;
     for (uint8_t i = 0; i < NI; ++i) {
@@ -481,7 +483,7 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     /* s_k = Σ_i d² (≤ 2·32767² < 2^31), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t d0 = p->c_d[k], d1 = p->c_d[k + NF];
-        p->c_b[k] = fx_exp_neg_q24((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
+        p->c_b[k] = fx_exp_neg_q24_hw((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
     }
     RB_MARK(1);
     /* Γ = b·[1, x_r1, x_r2] (eq. 15, also ∂y/∂q) */
