@@ -364,6 +364,21 @@ static void count(proto_decoder_t *d, proto_err_t e)
     if (d->errors[e] != 0xFFFFu) d->errors[e]++;
 }
 
+/* Copies up to k (>= 1) bytes, stopping before a 0x00; returns how many. Out of
+ * line so that its few pointers stay in registers: inlined into proto_decoder_take,
+ * avr-gcc spilled the read pointer to the stack (28 cycles a byte instead of ~9). */
+__attribute__((noinline)) static uint8_t copy_run(uint8_t *dst, const uint8_t *src, uint8_t k)
+{
+    uint8_t n = 0;
+    do {
+        uint8_t b = *src++;
+        if (b == 0x00) break;
+        *dst++ = b;
+        n++;
+    } while (--k != 0);
+    return n;
+}
+
 uint16_t proto_decoder_take(proto_decoder_t *d, const uint8_t *bytes, uint16_t n, proto_msg_t *msg,
                             int *result)
 {
@@ -392,14 +407,9 @@ uint16_t proto_decoder_take(proto_decoder_t *d, const uint8_t *bytes, uint16_t n
         }
         uint16_t left = (uint16_t)(end - p);
         uint8_t k = left < room ? (uint8_t)left : room;
-        uint8_t *dst = d->buf + d->len;
-        do {
-            uint8_t b = *p;
-            if (b == 0x00) break;
-            p++;
-            *dst++ = b;
-        } while (--k != 0);
-        d->len = (uint8_t)(dst - d->buf);
+        uint8_t c = copy_run(d->buf + d->len, p, k);
+        p += c;
+        d->len = (uint8_t)(d->len + c);
     }
     *result = -1;
     return n;
