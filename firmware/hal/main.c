@@ -55,6 +55,11 @@ int main(void)
     tick_init();
     encoder_init();
     const rt_io_t io = {emit, select_source, 0};
+    /* A reset can cut a frame mid-transmission (the host opening the port resets the
+     * board): a lone delimiter first ends that fragment on the host's side, so the
+     * boot HELLO is not glued to it and lost as one bad-CRC frame. */
+    static const uint8_t delimiter = 0x00;
+    uart_write(&delimiter, 1);
     rt_init(&rt, mcusr_at_boot, &io); /* queues HELLO; it leaves once interrupts run */
     /* 15 ms = 10 periods: a hung loop stops the motors well before the robot falls. */
     wdt_enable(WDTO_15MS);
