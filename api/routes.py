@@ -7,7 +7,7 @@ import mimetypes
 import re
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from fastapi.responses import FileResponse
@@ -98,8 +98,19 @@ def _page(session: Session, q: Any, limit: int, offset: int, conv: Any) -> dict[
     return {"items": items, "total": int(total), "limit": limit, "offset": offset}
 
 
+_M = TypeVar("_M")
+
+
 def _404(what: str) -> HTTPException:
     return HTTPException(status.HTTP_404_NOT_FOUND, f"{what} not found")
+
+
+def _get_or_404(s: Session, model: type[_M], key: object, what: str) -> _M:
+    """The row with primary key `key`, or a 404 naming `what`."""
+    row = s.get(model, key)
+    if row is None:
+        raise _404(what)
+    return row
 
 
 # --- service --------------------------------------------------------------------------------
@@ -437,9 +448,7 @@ def list_campaigns(
 @router.get("/campaigns/{campaign_id}", tags=["campaigns"], response_model=CampaignOut)
 def get_campaign(request: Request, campaign_id: int, _p: Viewer) -> CampaignOut:
     with _tx(request) as s:
-        c = s.get(Campaign, campaign_id)
-        if c is None:
-            raise _404(f"campaign {campaign_id}")
+        c = _get_or_404(s, Campaign, campaign_id, f"campaign {campaign_id}")
         return _camp_out(s, c)
 
 
@@ -447,9 +456,7 @@ def get_campaign(request: Request, campaign_id: int, _p: Viewer) -> CampaignOut:
 def cancel_campaign(request: Request, campaign_id: int, _p: Operator) -> CampaignOut:
     """Queued runs are aborted now; running ones stop at their agent's next renewal."""
     with _tx(request) as s:
-        c = s.get(Campaign, campaign_id)
-        if c is None:
-            raise _404(f"campaign {campaign_id}")
+        c = _get_or_404(s, Campaign, campaign_id, f"campaign {campaign_id}")
         queue.cancel_campaign(s, c, now=_svc(request).clock())
         return _camp_out(s, c)
 
@@ -473,9 +480,7 @@ def _safe_file(root: Path, rel: str) -> Path:
 def campaign_report(request: Request, campaign_id: int, path: str, _p: Viewer) -> FileResponse:
     """The campaign's HTML report, JUnit XML and plots (once it has finished)."""
     with _tx(request) as s:
-        c = s.get(Campaign, campaign_id)
-        if c is None:
-            raise _404(f"campaign {campaign_id}")
+        c = _get_or_404(s, Campaign, campaign_id, f"campaign {campaign_id}")
         if not c.report_dir:
             raise _404(f"report of campaign {campaign_id} (state {c.state})")
         root = _svc(request).data_dir / c.report_dir
@@ -572,18 +577,14 @@ def list_runs(
 @router.get("/runs/{run_id}", tags=["runs"], response_model=RunOut)
 def get_run(request: Request, run_id: int, _p: Viewer) -> RunOut:
     with _tx(request) as s:
-        r = s.get(Run, run_id)
-        if r is None:
-            raise _404(f"run {run_id}")
+        r = _get_or_404(s, Run, run_id, f"run {run_id}")
         return _run_out(s, r)
 
 
 @router.post("/runs/{run_id}/cancel", tags=["runs"], response_model=RunOut)
 def cancel_run(request: Request, run_id: int, _p: Operator) -> RunOut:
     with _tx(request) as s:
-        r = s.get(Run, run_id)
-        if r is None:
-            raise _404(f"run {run_id}")
+        r = _get_or_404(s, Run, run_id, f"run {run_id}")
         queue.cancel_run(s, r, now=_svc(request).clock())
         return _run_out(s, r)
 
@@ -880,9 +881,7 @@ def list_schedules(
 @router.get("/schedules/{schedule_id}", tags=["schedules"], response_model=ScheduleOut)
 def get_schedule(request: Request, schedule_id: int, _p: Viewer) -> ScheduleOut:
     with _tx(request) as s:
-        x = s.get(Schedule, schedule_id)
-        if x is None:
-            raise _404(f"schedule {schedule_id}")
+        x = _get_or_404(s, Schedule, schedule_id, f"schedule {schedule_id}")
         return _sched_out(x)
 
 
@@ -892,9 +891,7 @@ def patch_schedule(
 ) -> ScheduleOut:
     svc = _svc(request)
     with _tx(request) as s:
-        x = s.get(Schedule, schedule_id)
-        if x is None:
-            raise _404(f"schedule {schedule_id}")
+        x = _get_or_404(s, Schedule, schedule_id, f"schedule {schedule_id}")
         _check_schedule(s, svc, body.cron, body.campaign, body.baseline_id)
         upd = body.model_dump(exclude_unset=True)
         if "cron" in upd and body.cron is not None:
@@ -913,9 +910,7 @@ def patch_schedule(
 @router.delete("/schedules/{schedule_id}", tags=["schedules"], status_code=204)
 def delete_schedule(request: Request, schedule_id: int, _p: Admin) -> Response:
     with _tx(request) as s:
-        x = s.get(Schedule, schedule_id)
-        if x is None:
-            raise _404(f"schedule {schedule_id}")
+        x = _get_or_404(s, Schedule, schedule_id, f"schedule {schedule_id}")
         s.delete(x)
     return Response(status_code=204)
 
@@ -973,18 +968,14 @@ def list_baselines(
 @router.get("/baselines/{baseline_id}", tags=["baselines"], response_model=BaselineOut)
 def get_baseline(request: Request, baseline_id: int, _p: Viewer) -> BaselineOut:
     with _tx(request) as s:
-        b = s.get(Baseline, baseline_id)
-        if b is None:
-            raise _404(f"baseline {baseline_id}")
+        b = _get_or_404(s, Baseline, baseline_id, f"baseline {baseline_id}")
         return _base_out(b)
 
 
 @router.delete("/baselines/{baseline_id}", tags=["baselines"], status_code=204)
 def delete_baseline(request: Request, baseline_id: int, _p: Admin) -> Response:
     with _tx(request) as s:
-        b = s.get(Baseline, baseline_id)
-        if b is None:
-            raise _404(f"baseline {baseline_id}")
+        b = _get_or_404(s, Baseline, baseline_id, f"baseline {baseline_id}")
         for sch in s.scalars(select(Schedule).where(Schedule.baseline_id == b.id)):
             sch.baseline_id = None
         s.delete(b)
@@ -1082,9 +1073,7 @@ def create_token(request: Request, body: TokenIn, _p: Admin) -> TokenCreated:
 @router.delete("/tokens/{token_id}", tags=["tokens"], status_code=204)
 def revoke_token(request: Request, token_id: int, _p: Admin) -> Response:
     with _tx(request) as s:
-        t = s.get(ApiToken, token_id)
-        if t is None:
-            raise _404(f"token {token_id}")
+        t = _get_or_404(s, ApiToken, token_id, f"token {token_id}")
         t.revoked = True
     return Response(status_code=204)
 

@@ -6,8 +6,8 @@ import os
 from collections.abc import Iterator
 
 import pytest
+from broker_fixture import private_broker
 
-from hil.mqtt.broker import BrokerError, LocalMosquitto, find_mosquitto
 from hil.mqtt.settings import MqttSettings
 
 
@@ -19,15 +19,5 @@ def mosquitto() -> Iterator[MqttSettings]:
     if url:
         yield MqttSettings.from_url(url)
         return
-    if find_mosquitto() is None:
-        pytest.skip("no broker: HIL_TEST_MQTT_URL unset and no /usr/sbin/mosquitto")
-    broker = LocalMosquitto()
-    try:
-        broker.start()
-    except BrokerError as e:
-        broker.close()
-        pytest.skip(f"could not start a private mosquitto: {e}")
-    try:
-        yield broker.settings()
-    finally:
-        broker.close()
+    with private_broker("no broker: HIL_TEST_MQTT_URL unset and no /usr/sbin/mosquitto") as b:
+        yield b.settings()

@@ -9,6 +9,7 @@ first, so `hil firmware flash --port PTY` works against it; see docs/virtual_meg
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import ClassVar
 
@@ -17,6 +18,9 @@ from hil.backends.serial import RealtimeRig
 from hil.criteria import Backend
 from hil.protocol import Hello
 from hil.virtual_mega import HarnessError, RealtimeMega
+
+# How long an error's explanation waits for a dying harness to report its exit.
+EXPLAIN_WAIT_S = 0.5
 
 
 class VirtualRealtimeRig(RealtimeRig):
@@ -84,8 +88,12 @@ class VirtualRealtimeRig(RealtimeRig):
 
     def explain(self, err: RigError) -> RigError:
         # When the pty vanished because the harness died, its exit reason is the news.
+        # The EOF on the pty can reach us a moment before the kernel reaps the process:
+        # give it a bounded moment to say so.
         if self.mega is not None:
-            reason = self.mega.poll()
+            deadline = time.monotonic() + EXPLAIN_WAIT_S
+            while (reason := self.mega.poll()) is None and time.monotonic() < deadline:
+                time.sleep(0.01)
             if reason is not None:
                 return RigError(f"virtual Mega exited ({reason}); link: {err}")
         return err

@@ -17,7 +17,7 @@ import pytest
 
 from hil.backends.base import RigConfig
 from hil.backends.virtual_realtime import VirtualRealtimeRig
-from hil.loop.realtime import PhaseTracker, RealtimeOptions, run_realtime
+from hil.loop.realtime import PhaseTracker, RealtimeOptions, RealtimeResult, run_realtime
 from hil.runner import run_scenario
 from hil.scenario import load_scenario
 from hil.trace import Trace
@@ -97,14 +97,23 @@ def test_reopening_the_pty_mid_run_is_a_firmware_reset_error() -> None:
     rig, sc = _rig_and_scenario()
     try:
         port = rig.link.port
+        opened: list[threading.Timer] = []
 
         def other_client() -> None:
             os.close(os.open(port, os.O_RDWR | os.O_NOCTTY))  # resets the chip
 
-        threading.Timer(0.4, other_client).start()
-        res = run_realtime(rig, sc, ticks=4000, options=RealtimeOptions(stop_on_fall=False))
+        def progress(done: int, total: int) -> None:
+            if done > 0 and not opened:  # once the run itself is under way
+                opened.append(threading.Timer(0.1, other_client))
+                opened[0].start()
+
+        res = run_realtime(
+            rig, sc, ticks=4000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
+        )
     finally:
         rig.close()
+    if (res.error or "").startswith("host stalled"):
+        pytest.skip(f"the run was cut by this host before the reset: {res.error}")
     assert res.stopped == "error"
     assert res.error is not None and "reset" in res.error
     assert 0 < len(res.trace) < 4000
@@ -128,22 +137,30 @@ def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict(
     # Stall the loop itself for 12 ms (8 periods) from its progress callback, which it
     # calls from inside the loop: no SENSOR goes out, the firmware's 3-period timeout
     # fires and cuts the motors. That is the host's fault, so the run is `error`.
-    rig, sc = _rig_and_scenario()
-    stalled: list[int] = []
+    def attempt() -> RealtimeResult:
+        rig, sc = _rig_and_scenario()
+        stalled: list[int] = []
 
-    def progress(done: int, total: int) -> None:
-        if done > 0 and not stalled:
-            stalled.append(done)
-            t_end = time.monotonic() + 0.012
-            while time.monotonic() < t_end:
-                pass
+        def progress(done: int, total: int) -> None:
+            if done > 0 and not stalled:
+                stalled.append(done)
+                t_end = time.monotonic() + 0.012
+                while time.monotonic() < t_end:
+                    pass
 
-    try:
-        res = run_realtime(
-            rig, sc, ticks=2000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
-        )
-    finally:
-        rig.close()
+        try:
+            return run_realtime(
+                rig, sc, ticks=2000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
+            )
+        finally:
+            rig.close()
+
+    # Another infrastructure hiccup of this VM can end an attempt first (e.g. a reset
+    # seen while arming); the stall rule must show within a few attempts.
+    for _ in range(3):
+        res = attempt()
+        if (res.error or "").startswith("host stalled"):
+            break
     # (On this shared VM a natural stall may come first; the rule is the same.)
     assert res.stopped == "error"
     assert res.error is not None and "host stalled" in res.error, res.error

@@ -5,8 +5,9 @@ import re
 from collections.abc import Iterator
 
 import pytest
+from broker_fixture import private_broker
 
-from hil.mqtt.broker import BrokerError, LocalMosquitto, find_mosquitto
+from hil.mqtt.broker import LocalMosquitto
 
 
 @pytest.fixture
@@ -19,15 +20,5 @@ def uid(request: pytest.FixtureRequest) -> str:
 @pytest.fixture
 def own_broker() -> Iterator[LocalMosquitto]:
     """A private broker this test may kill and restart (the session one must stay up)."""
-    if find_mosquitto() is None:
-        pytest.skip("no /usr/sbin/mosquitto to start and kill")
-    broker = LocalMosquitto()
-    try:
-        broker.start()
-    except BrokerError as e:
-        broker.close()
-        pytest.skip(f"could not start a private mosquitto: {e}")
-    try:
+    with private_broker("no /usr/sbin/mosquitto to start and kill") as broker:
         yield broker
-    finally:
-        broker.close()
