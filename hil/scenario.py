@@ -17,7 +17,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import yaml
 from pydantic import (
@@ -161,6 +161,23 @@ def _flatten_errors(err: ValidationError, prefix: str = "") -> list[str]:
         where = f"{prefix}{loc}" if loc else prefix.rstrip(".") or "(file)"
         out.append(f"{where}: {msg}")
     return out
+
+
+_Doc = TypeVar("_Doc", bound=BaseModel)
+
+
+def validate_document(
+    model: type[_Doc], data: Any, source: str, what: str, error: type[ValueError]
+) -> _Doc:
+    """A file-level model (scenario, campaign) from parsed YAML/JSON: one message that
+    names every offending field path, raised as `error`."""
+    if not isinstance(data, Mapping):
+        raise error(f"{source}: expected a mapping at the top level")
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        lines = _flatten_errors(e)
+        raise error(f"{source}: invalid {what}\n  " + "\n  ".join(lines)) from None
 
 
 class PlantSpec(_Model):
@@ -525,13 +542,7 @@ class Scenario(_Model):
 
     @classmethod
     def from_data(cls, data: Any, source: str = "scenario") -> Scenario:
-        if not isinstance(data, Mapping):
-            raise ScenarioError(f"{source}: expected a mapping at the top level")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as e:
-            lines = _flatten_errors(e)
-            raise ScenarioError(f"{source}: invalid scenario\n  " + "\n  ".join(lines)) from None
+        return validate_document(cls, data, source, "scenario", ScenarioError)
 
     def with_overrides(self, sets: Sequence[str]) -> Scenario:
         if not sets:

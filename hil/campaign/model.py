@@ -6,17 +6,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hil import controllers as ctl
 from hil.criteria import Backend, Criterion, Mode
 from hil.scenario import (
     ScenarioError,
-    _flatten_errors,
     apply_overrides,
     parse_set,
     read_yaml,
     resolve_source,
+    validate_document,
 )
 
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "campaigns"
@@ -184,13 +184,7 @@ class Campaign(_Model):
 
     @classmethod
     def from_data(cls, data: Any, source: str = "campaign") -> Campaign:
-        if not isinstance(data, Mapping):
-            raise CampaignError(f"{source}: expected a mapping at the top level")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as e:
-            lines = _flatten_errors(e)
-            raise CampaignError(f"{source}: invalid campaign\n  " + "\n  ".join(lines)) from None
+        return validate_document(cls, data, source, "campaign", CampaignError)
 
 
 def builtin_campaigns() -> dict[str, Path]:
