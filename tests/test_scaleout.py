@@ -20,17 +20,17 @@ import contextlib
 import itertools
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
+from waiting import free_port, wait_for
 
 from hil.mqtt import topics, watch
 from hil.mqtt.payloads import (
@@ -48,22 +48,6 @@ pytestmark = pytest.mark.slow
 
 LEASE_S = 60.0  # far longer than the test's waits: only the will can interrupt in time
 POLL_S = 60.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(cond: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for: {what}")
 
 
 class Recorder:
@@ -109,7 +93,7 @@ class Recorder:
 class Cluster:
     def __init__(self, tmp: Path, mqtt_url: str) -> None:
         self.tmp = tmp
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.mqtt_url = mqtt_url
         self.env = dict(
