@@ -1,7 +1,7 @@
 """HIL loop speed and timing, one JSON line per figure.
 
 - lockstep speed (simulated s per wall s) for `virtual` and `native` (goal ≥ 5× and
-  ≥ 500×), through Engineer A's `run_lockstep`;
+  ≥ 500×), through `run_lockstep`;
 - real-time tick lateness p50/p99/p99.9/max and round trip p50/p99 through the virtual
   Mega's pty, with the scheduling mode that actually ran (goal: lateness p99 ≤ 20 µs,
   no missed period on an idle host);

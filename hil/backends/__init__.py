@@ -33,7 +33,7 @@ def make_rig(
     **options: Any,
 ) -> Rig:
     """An unopened rig. `lockstep` exists for `virtual` and `native`; `realtime` for
-    `virtual` and `serial` (Engineer B's back-ends, imported only when asked for)."""
+    `virtual` and `serial` (real-time back-ends, imported only when asked for)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: {backend!r} unknown; known: {list(BACKENDS)}")
     if mode not in ("lockstep", "realtime"):
