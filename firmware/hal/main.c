@@ -123,6 +123,7 @@ int main(void)
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
             PROF_STAMP(OCR3B, start);
+            rt_note_out_cycles(&rt, cycles_now() - start);
             rt_report(&rt, busy_prev, missed, dl, dd);
             PROF_STAMP(OCR3C, start);
             rt_adapt(&rt);

@@ -13,7 +13,7 @@
 
 /* Field layout lengths (bytes after version and type, before the CRC). */
 #define LEN_SENSOR 17u
-#define LEN_ACTUATOR 16u
+#define LEN_ACTUATOR 18u
 #define LEN_CONFIG 7u
 #define LEN_ACK 3u
 #define LEN_FAULT 5u
@@ -200,6 +200,7 @@ static int encode_fields(const proto_msg_t *msg, uint8_t *p)
         put_u16(p + 6, a->status);
         put_u32(p + 8, a->cycles);
         put_f32(p + 12, a->tau);
+        put_u16(p + 16, a->out_cycles);
         return LEN_ACTUATOR;
     }
     case MSG_CONFIG: {
@@ -333,6 +334,7 @@ proto_err_t proto_decode_frame(uint8_t *frame, uint8_t len, proto_msg_t *msg)
         a->status = get_u16(p + 6);
         a->cycles = get_u32(p + 8);
         a->tau = get_f32(p + 12);
+        a->out_cycles = get_u16(p + 16);
         return PROTO_OK;
     }
     case MSG_CONFIG:

@@ -132,6 +132,7 @@ typedef struct {
     uint16_t status;    /* PROTO_ST_* */
     uint32_t cycles;    /* CPU cycles of the control step */
     float tau;          /* the law's flywheel torque command after its clamp, N·m */
+    uint16_t out_cycles; /* this step: tick -> duties written, CPU cycles (saturated) */
 } proto_actuator_t;
 
 typedef struct {

@@ -280,6 +280,8 @@ void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, in
     rt->msg.u.actuator.status = st;
     rt->msg.u.actuator.cycles = cycles;
     rt->msg.u.actuator.tau = rt->tau;
+    rt->msg.u.actuator.out_cycles = rt->out_cycles;
+    rt->out_cycles = 0;
     emit_msg(rt);
     if (rt->new_fault) {
         rt->new_fault = 0;

@@ -76,6 +76,7 @@ typedef struct {
     uint16_t rx_bad_seen;
     rt_out_t out;
     float tau;         /* the law's torque command of the current step, N·m (0 idle) */
+    uint16_t out_cycles; /* this step's tick -> duties written (HAL-measured), for ACTUATOR */
 } rt_t;
 
 /* Boot: disarmed, HIL source, PID selected. Emits HELLO (and FAULT WATCHDOG_RESET
@@ -97,6 +98,14 @@ void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, in
  * off the command's latency path. Skipping it only delays the update to the next
  * rt_step (ctl_step applies a pending update first). */
 void rt_adapt(rt_t *rt);
+
+/* The HAL's measurement of this step's output phase (tick -> duties written), carried
+ * by the next ACTUATOR: the host locates the firmware's tick from it (the `cycles`
+ * field is the previous period's whole busy time, which includes the adaptation). */
+static inline void rt_note_out_cycles(rt_t *rt, uint32_t c)
+{
+    rt->out_cycles = c > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)c;
+}
 
 static inline uint8_t rt_source(const rt_t *rt) { return rt->source; }
 

@@ -106,12 +106,13 @@ class HostStallError(RigError):
 class PhaseTracker:
     """Keeps the host grid `lead` before the firmware's control tick.
 
-    Each ACTUATOR gives one estimate of the firmware tick: arrival stamp − reported
-    compute cycles − the frame's wire time (the transport latency stays in, as in the
-    pre-roll estimate it is compared with). Every `window` estimates, if their circular
-    mean offset from where the grid should be exceeds `tolerance`, the grid jumps by it
-    once. This follows a real board's crystal drift and the virtual Mega's slips (its
-    simulated time drops what it cannot catch up, which moves its tick phase).
+    Each ACTUATOR gives one estimate of the firmware tick: arrival stamp − the reported
+    output phase (`out_cycles`: tick → duties written) − the frame's wire time (the
+    transport latency stays in, as in the pre-roll estimate it is compared with). Every
+    `window` estimates, if their circular mean offset from where the grid should be
+    exceeds `tolerance`, the grid jumps by it once. This follows a real board's crystal
+    drift and the virtual Mega's slips (its simulated time drops what it cannot catch
+    up, which moves its tick phase).
     """
 
     __slots__ = ("_c", "_n", "_s", "lead_ns", "period_ns", "shifts", "tolerance_ns", "window")
@@ -256,7 +257,7 @@ def run_realtime(
                         hold.receive(m)
                         fw_ticks.append(
                             a.t_ns
-                            - m.cycles * 1_000_000_000 // F_CPU_HZ
+                            - m.out_cycles * 1_000_000_000 // F_CPU_HZ
                             - _ACT_FRAME_BYTES * byte_ns
                         )
                         if acked and m.status & Status.ARMED:
@@ -323,7 +324,7 @@ def run_realtime(
                         hold.receive(m)
                         if tracker is not None:
                             d = tracker.note(
-                                a.t_ns - m.cycles * 1_000_000_000 // F_CPU_HZ - act_tx_ns,
+                                a.t_ns - m.out_cycles * 1_000_000_000 // F_CPU_HZ - act_tx_ns,
                                 sched.next_deadline_ns,
                             )
                             if d is not None:

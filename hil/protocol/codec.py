@@ -34,7 +34,7 @@ from hil.protocol.messages import (
 _HDR = struct.Struct("<BB")
 _CRC = struct.Struct("<H")
 _SENSOR = struct.Struct("<HhhifBH")
-_ACTUATOR = struct.Struct("<HhhHIf")
+_ACTUATOR = struct.Struct("<HhhHIfH")
 _CONFIG = struct.Struct("<BBBf")
 _ACK = struct.Struct("<BBB")
 _FAULT = struct.Struct("<Bi")
@@ -64,6 +64,7 @@ _FIELDS: dict[type, tuple[tuple[str, str], ...]] = {
         ("status", "u16"),
         ("cycles", "u32"),
         ("tau", "f32"),
+        ("out_cycles", "u16"),
     ),
     Config: (("token", "u8"), ("op", "u8"), ("index", "u8"), ("value", "f32")),
     Ack: (("token", "u8"), ("op", "u8"), ("err", "u8")),
@@ -141,7 +142,9 @@ _PACKERS: dict[type, tuple[int, Callable[[Message], bytes]]] = {
     ),
     Actuator: (
         MsgType.ACTUATOR,
-        lambda m: _ACTUATOR.pack(m.seq, m.duty_lean, m.duty_drive, m.status, m.cycles, m.tau),
+        lambda m: _ACTUATOR.pack(
+            m.seq, m.duty_lean, m.duty_drive, m.status, m.cycles, m.tau, m.out_cycles
+        ),
     ),
     Config: (MsgType.CONFIG, lambda m: _CONFIG.pack(m.token, m.op, m.index, m.value)),
     Ack: (MsgType.ACK, lambda m: _ACK.pack(m.token, m.op, m.err)),

@@ -136,6 +136,9 @@ class Actuator:
     # The law's flywheel torque command after its clamp, N·m (float32 on the wire):
     # what the `paper` plant variant applies, and the control effort in N·m.
     tau: float = 0.0
+    # This step's output phase: the firmware's tick → duties written, CPU cycles
+    # (`cycles` is the previous period's whole busy time): locates the firmware tick.
+    out_cycles: int = 0
 
 
 @dataclass(frozen=True, slots=True)

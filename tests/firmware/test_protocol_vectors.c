@@ -86,6 +86,7 @@ static void parse_fields(const char *type, char **save, proto_msg_t *m)
         m->u.actuator.status = (uint16_t)ival(save, "status");
         m->u.actuator.cycles = (uint32_t)strtoul(field(save, "cycles"), NULL, 0);
         m->u.actuator.tau = fval(save, "tau");
+        m->u.actuator.out_cycles = (uint16_t)ival(save, "out_cycles");
     } else if (strcmp(type, "CONFIG") == 0) {
         m->type = MSG_CONFIG;
         m->u.config.token = (uint8_t)ival(save, "token");
@@ -141,6 +142,7 @@ static void assert_msg_equal(const proto_msg_t *a, const proto_msg_t *b)
         assert_int_equal(a->u.actuator.status, b->u.actuator.status);
         assert_int_equal(a->u.actuator.cycles, b->u.actuator.cycles);
         assert_memory_equal(&a->u.actuator.tau, &b->u.actuator.tau, 4);
+        assert_int_equal(a->u.actuator.out_cycles, b->u.actuator.out_cycles);
         break;
     case MSG_CONFIG:
         assert_int_equal(a->u.config.token, b->u.config.token);

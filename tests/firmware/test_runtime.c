@@ -223,6 +223,28 @@ static void test_arm_before_first_sample_primes_from_the_sample(void **state)
     assert_int_equal(armed_late, a.duty_lean);
 }
 
+/* ACTUATOR.out_cycles carries the HAL's measure of THIS step's output phase (the host
+ * locates the firmware tick with it), saturated to 16 bits, and only once. */
+static void test_out_cycles_ride_in_the_next_actuator_once(void **state)
+{
+    (void)state;
+    rig_t *r = rig_new(PROTO_RESET_POWER_ON);
+    rt_out_t o = rt_step(&r->rt, NULL, 0);
+    rt_note_out_cycles(&r->rt, 4321u);
+    r->sink.n = 0;
+    rt_report(&r->rt, 9000u, 0, o.duty_lean, o.duty_drive);
+    assert_int_equal(r->sink.msgs[0].type, MSG_ACTUATOR);
+    assert_int_equal(r->sink.msgs[0].u.actuator.out_cycles, 4321);
+    assert_int_equal(r->sink.msgs[0].u.actuator.cycles, 9000);
+    proto_actuator_t a = period(r, 100); /* no new measurement: 0, not a stale 4321 */
+    assert_int_equal(a.out_cycles, 0);
+    o = rt_step(&r->rt, NULL, 0);
+    rt_note_out_cycles(&r->rt, 70000u);
+    r->sink.n = 0;
+    rt_report(&r->rt, 0, 0, o.duty_lean, o.duty_drive);
+    assert_int_equal(r->sink.msgs[0].u.actuator.out_cycles, 65535);
+}
+
 static void test_sequence_echo_uses_latest_sample(void **state)
 {
     (void)state;
@@ -699,6 +721,7 @@ int main(void)
         cmocka_unit_test(test_disarmed_at_boot_duty_zero),
         cmocka_unit_test(test_arm_drives_with_correct_sign_and_echoes_seq),
         cmocka_unit_test(test_arm_before_first_sample_primes_from_the_sample),
+        cmocka_unit_test(test_out_cycles_ride_in_the_next_actuator_once),
         cmocka_unit_test(test_sequence_echo_uses_latest_sample),
         cmocka_unit_test(test_sensor_timeout_faults_within_3_periods_and_latches),
         cmocka_unit_test(test_arm_without_any_sensor_times_out),
