@@ -160,25 +160,6 @@ static inline float fx_to_float_p2(int32_t v, uint8_t sh)
     return c.f;
 }
 
-/* exp(-s) for s >= 0 given in Q8.24 (uint32); result in Q1.15, 0..32767.
- * s >= 16 returns 0 (exp(-16) = 1.1e-7 is below one LSB). Error <= 1 LSB + 2e-6.
- * Inline: it runs 8 times per RIBTC step and 6 per fuzzy step. */
-static inline int16_t fx_exp_neg_q24(uint32_t s)
-{
-    uint8_t n = (uint8_t)(s >> 24);
-    if (n >= 16) return 0;
-    uint8_t i = (uint8_t)(s >> 16);
-    uint8_t frac = (uint8_t)(s >> 8);
-    uint16_t lo = FX_READ_U16(&fx_exp_frac[i]);
-    uint16_t hi = FX_READ_U16(&fx_exp_frac[i + 1]);
-    /* Linear interpolation between table points; lo > hi always (decreasing). */
-    uint16_t ef = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * (uint16_t)frac + 128u) >> 8));
-    uint16_t en = FX_READ_U16(&fx_exp_whole[n]);
-    /* Q0.16 · Q0.16 = Q0.32 -> Q1.15 with rounding. */
-    uint32_t p = fx_umul(ef, en);
-    return (int16_t)((uint16_t)((p + (1ul << 16)) >> 16) >> 1);
-}
-
 /* unsigned 16 x 16 -> 32, exact, four inline MULs on the AVR (~14 cycles; fx_umul's
  * C product becomes a call to __umulhisi3 plus argument moves, ~40). Same result as
  * fx_umul on every input (on-chip check in firmware/bench/cycles.c). */
@@ -209,9 +190,10 @@ static inline uint32_t fx_umul_hw(uint16_t a, uint16_t b)
 static inline uint32_t fx_umul_hw(uint16_t a, uint16_t b) { return fx_umul(a, b); }
 #endif
 
-/* fx_exp_neg_q24 bit for bit, with the final product on fx_umul_hw (the forward pass
- * of RIBTC runs it 8 times a period). */
-static inline int16_t fx_exp_neg_q24_hw(uint32_t s)
+/* exp(-s) for s >= 0 given in Q8.24 (uint32); result in Q1.15, 0..32767.
+ * s >= 16 returns 0 (exp(-16) = 1.1e-7 is below one LSB). Error <= 1 LSB + 2e-6.
+ * Inline: it runs 8 times per RIBTC step and 6 per fuzzy step. */
+static inline int16_t fx_exp_neg_q24(uint32_t s)
 {
     uint8_t n = (uint8_t)(s >> 24);
     if (n >= 16) return 0;
@@ -219,11 +201,17 @@ static inline int16_t fx_exp_neg_q24_hw(uint32_t s)
     uint8_t frac = (uint8_t)(s >> 8);
     uint16_t lo = FX_READ_U16(&fx_exp_frac[i]);
     uint16_t hi = FX_READ_U16(&fx_exp_frac[i + 1]);
+    /* Linear interpolation between table points; lo > hi always (decreasing). */
     uint16_t ef = (uint16_t)(lo - (uint16_t)(((uint16_t)(lo - hi) * (uint16_t)frac + 128u) >> 8));
     uint16_t en = FX_READ_U16(&fx_exp_whole[n]);
+    /* Q0.16 · Q0.16 = Q0.32 -> Q1.15 with rounding. */
     uint32_t p = fx_umul_hw(ef, en);
     return (int16_t)((uint16_t)((p + (1ul << 16)) >> 16) >> 1);
 }
+
+/* The name RIBTC's forward pass uses; one implementation (fx_umul_hw gives fx_umul's
+ * product bit for bit). */
+static inline int16_t fx_exp_neg_q24_hw(uint32_t s) { return fx_exp_neg_q24(s); }
 
 /* ---- pseudo-float: value = m·2^e, m in [2^15, 2^16) (or m = 0 for zero) ----------
  * Used for the few scalars per step whose range is too wide for a fixed format (the
