@@ -95,6 +95,15 @@ def test_initial_values_only_for_ribtc():
         Scenario.from_data({**BASE, "controller": {"name": "pid", "initial_values": "simulation"}})
 
 
+def test_lean_limit_is_an_angle_within_the_firmware_range():
+    sc = Scenario.from_data({**BASE, "controller": {"name": "pid", "lean_limit": "45 deg"}})
+    assert sc.controller.lean_limit == pytest.approx(math.radians(45))
+    with pytest.raises(ScenarioError, match=r"controller\.lean_limit"):
+        Scenario.from_data({**BASE, "controller": {"name": "pid", "lean_limit": "120 deg"}})
+    with pytest.raises(ScenarioError, match=r"controller\.lean_limit"):
+        Scenario.from_data({**BASE, "controller": {"name": "pid", "lean_limit": "10 cm"}})
+
+
 def test_no_criteria_is_refused():
     with pytest.raises(ScenarioError, match="criteria"):
         Scenario.from_data({**BASE, "criteria": []})
