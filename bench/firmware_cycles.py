@@ -10,13 +10,18 @@ With --profile it runs the -DRB_PROFILE build instead and adds, per RIBTC run, t
 max cycles of each phase of ribtc_step (rows "<run>_phase<i>", see ribtc.c RB_MARK).
 
 With --whole [LAW ...] it then runs the real image firmware/build/bicycle_fw.elf in
-the virtual Mega (lockstep, scenario "balance", via `hil run`) and prints per law the
-whole-period compute cycles the firmware reports in its ACTUATOR frames (from the
-Timer1 tick to the duties written: wake-up, receive handling still running at the
-tick, sensor read, measurement stage, law, duty map, drive loop), its fraction of
-24 000, and the deadline misses.
+the virtual Mega (lockstep, scenario "balance", in process, this tree's hil) and prints
+per law the whole-period busy cycles the firmware reports in its ACTUATOR frames (from
+the Timer1 tick to the end of the adaptation: wake-up and any lateness, sensor read,
+measurement stage, law, duty map, drive loop, report, adaptation), its fraction of
+24 000, and the deadline misses; then it runs the -DRT_PROFILE build of the same
+image (firmware/build/prof/) and prints the per-period breakdown (tick -> seen, each
+phase, the law net of the ISRs that interrupted it, ISR counts, the RX drain, the
+main-loop work per period). The profile image's stamps cost a few hundred cycles a
+period, so its busy figure is a little above the plain image's. --no-breakdown skips it.
 
 Usage: .venv/bin/python bench/firmware_cycles.py [--no-build] [--profile] [--whole [LAW ...]]
+       [--no-breakdown]
 """
 
 from __future__ import annotations
@@ -27,8 +32,11 @@ import statistics
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # this tree's hil, not an installed copy
+    sys.path.insert(0, str(ROOT))
 ELF = ROOT / "firmware" / "build" / "bench" / "cycles.elf"
 ELF_PROFILE = ELF.with_name("cycles_prof.elf")
 BUDGET_CYCLES = 24_000  # 1.5 ms at 16 MHz
@@ -56,38 +64,165 @@ def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
 
 
 WHOLE_LAWS = ("pid", "fuzzy", "tsfuzzy", "elman", "ribtc")
+FIRMWARE_DIR = ROOT / "firmware"
+IMAGE = FIRMWARE_DIR / "build" / "bicycle_fw.elf"
+PROFILE_IMAGE = FIRMWARE_DIR / "build" / "prof" / "bicycle_fw.elf"
+RUNS_DIR = FIRMWARE_DIR / "build" / "bench" / "runs"
+
+# The -DRT_PROFILE image (hal/main.c) publishes each period's phase boundaries, as
+# cycles since its Timer1 tick, to registers of the unused Timers 0, 2, 3 and 5 at the
+# end of the period; the lockstep register snapshot at the end of each window reads
+# them. Name: (data-space address, bytes).
+PROFILE_REGISTERS: dict[str, tuple[int, int]] = {
+    "seen": (0x96, 2),  # ICR3: the main loop saw the tick
+    "law": (0x94, 2),  # TCNT3: ctl_step entered (after supervisor, raw->SI, estimator)
+    "law_end": (0x98, 2),  # OCR3A: ctl_step returned
+    "step": (0x124, 2),  # TCNT5: rt_step returned (duty map, drive loop, quantisation)
+    "pwm": (0x9A, 2),  # OCR3B: duties written and read back
+    "report": (0x9C, 2),  # OCR3C: rt_report returned (ACTUATOR and any FAULT queued)
+    "end": (0x128, 2),  # OCR5A: rt_adapt returned = the ACTUATOR's busy `cycles`
+    "drain0": (0x12C, 2),  # OCR5C: start of the latest drain that completed a frame (int16)
+    "drain1": (0x12A, 2),  # OCR5B: its end (int16; negative: before the tick)
+    "period": (0x126, 2),  # ICR5: the period's tick, low 15 bits; 0xFFFF while written
+    "isr_rx": (0x4A, 1),  # GPIOR1: RX ISRs during the busy period
+    "isr_tx": (0x4B, 1),  # GPIOR2: UDRE ISRs during the busy period
+    "law_isr_rx": (0x47, 1),  # OCR0A: ... of them during ctl_step
+    "law_isr_tx": (0x48, 1),  # OCR0B
+    "adapt_isr_rx": (0xB3, 1),  # OCR2A: ... during rt_adapt
+    "adapt_isr_tx": (0xB4, 1),  # OCR2B
+}
+# Cycles per ISR of the profile build, counted from hal/uart.c's assembly (interrupt
+# response 5 + vector jmp 3 + body + reti 5, incl. the 5-cycle profile counter):
+# RX of a non-error byte, UDRE sending a byte.
+ISR_RX_CYCLES = 66
+ISR_TX_CYCLES = 53
 
 
-def whole_period(laws: tuple[str, ...], scenario: str) -> int:
-    """The real image (firmware/build/bicycle_fw.elf) in the virtual Mega, lockstep:
-    per law, the ACTUATOR frames' compute cycles (tick to duties written, hal/main.c)
-    over a closed-loop run, and the deadline misses. One JSON line per law."""
+def build_profile_image() -> Path:
+    subprocess.run(
+        [
+            "make",
+            "-s",
+            "-C",
+            str(FIRMWARE_DIR),
+            "BUILD=build/prof",
+            "BUILD_ID=prof",
+            "AVR_DEFS=-DRT_PROFILE",
+            "build/prof/bicycle_fw.elf",
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    return PROFILE_IMAGE
+
+
+def _s16(v: int) -> int:
+    return v - 0x10000 if v >= 0x8000 else v
+
+
+def run_image(
+    law: str, scenario: str, firmware: Path, profile: bool
+) -> tuple[dict[str, Any], list[dict[str, int]]]:
+    """One lockstep run of `firmware` with `law`: its metrics and, with `profile`, the
+    RT_PROFILE record of every period whose stamps a window's snapshot caught."""
+    from hil.backends.base import Rig
+    from hil.backends.virtual_lockstep import PERIOD_CYCLES, VirtualLockstepRig
+    from hil.runner import run_scenario
+
+    rows: dict[int, dict[str, int]] = {}
+
+    def hook(rig: Rig) -> None:
+        assert isinstance(rig, VirtualLockstepRig)
+        advance = rig._advance
+
+        def recorded(cycles: int, rx: Any = (), regs: bool = False) -> Any:
+            res, received = advance(cycles, rx, regs)
+            if res.regs is not None and cycles == PERIOD_CYCLES:
+                r = {
+                    k: res.regs.reg(a, w) for k, a_w in PROFILE_REGISTERS.items() for a, w in [a_w]
+                }
+                if r["period"] != 0xFFFF:
+                    r["bytes_out"] = len(res.tx)
+                    rows.setdefault(r["period"], r)
+            return res, received
+
+        rig._advance = recorded  # type: ignore[method-assign]
+
+    rec = run_scenario(
+        scenario,
+        backend="virtual",
+        mode="lockstep",
+        controller=law,
+        out_dir=RUNS_DIR,
+        firmware=firmware,
+        on_rig=hook if profile else None,
+        plots=False,
+    )
+    if rec.verdict.outcome == "error":
+        raise RuntimeError(f"{law}: {rec.verdict.reasons}")
+    # Skip the periods before ARM (no law ran: ctl_step never entered).
+    return rec.metrics, [r for r in rows.values() if r["law_end"] != 0]
+
+
+def _stats(values: list[int]) -> dict[str, float]:
+    return {
+        "min": min(values),
+        "mean": round(statistics.fmean(values), 1),
+        "median": statistics.median(values),
+        "max": max(values),
+    }
+
+
+def breakdown(rows: list[dict[str, int]]) -> dict[str, Any]:
+    """Per-period phases of the RT_PROFILE image: where the busy time goes."""
+    parts: dict[str, list[int]] = {}
+
+    def add(name: str, v: int) -> None:
+        parts.setdefault(name, []).append(v)
+
+    for r in rows:
+        isr_law = ISR_RX_CYCLES * r["law_isr_rx"] + ISR_TX_CYCLES * r["law_isr_tx"]
+        isr_adapt = ISR_RX_CYCLES * r["adapt_isr_rx"] + ISR_TX_CYCLES * r["adapt_isr_tx"]
+        isr_busy = ISR_RX_CYCLES * r["isr_rx"] + ISR_TX_CYCLES * r["isr_tx"]
+        drain = _s16(r["drain1"]) - _s16(r["drain0"])
+        add("busy (ACTUATOR cycles)", r["end"])
+        add("tick -> seen (wake-up, lateness)", r["seen"])
+        add("seen -> ctl_step (supervisor, raw->SI, estimator)", r["law"] - r["seen"])
+        add("ctl_step (law output phase)", r["law_end"] - r["law"])
+        add("  of which ISRs", isr_law)
+        add("rt_step after the law (duty map, drive loop, quantisation)", r["step"] - r["law_end"])
+        add("PWM write + readback", r["pwm"] - r["step"])
+        add("rt_report (ACTUATOR, FAULT encode + queue)", r["report"] - r["pwm"])
+        add("rt_adapt (law adaptation phase)", r["end"] - r["report"])
+        add("  of which ISRs", isr_adapt)
+        add(
+            "law net of ISRs (ctl_step + rt_adapt)",
+            r["law_end"] - r["law"] - isr_law + r["end"] - r["report"] - isr_adapt,
+        )
+        add("ISRs in the busy period (cycles)", isr_busy)
+        add("RX ISRs in the busy period", r["isr_rx"])
+        add("UDRE ISRs in the busy period", r["isr_tx"])
+        add("RX drain of the latest frame (decode + dispatch)", drain)
+        add("RX drain start, since the tick (<0: before it)", _s16(r["drain0"]))
+        add("main-loop work per period (busy - lateness + drain)", r["end"] - r["seen"] + drain)
+    return {name: _stats(v) for name, v in parts.items()}
+
+
+def whole_period(laws: tuple[str, ...], scenario: str, profile: bool = True) -> int:
+    """The real image in the virtual Mega, lockstep: per law, the ACTUATOR frames'
+    busy cycles (tick to end of the adaptation, hal/main.c) over a closed-loop run,
+    the deadline misses, and (with `profile`) the per-period breakdown from the
+    -DRT_PROFILE image. One JSON line per law, then the breakdown table."""
+    subprocess.run(
+        ["make", "-s", "-C", str(FIRMWARE_DIR), "avr"], check=True, stdout=subprocess.DEVNULL
+    )
+    prof_elf = build_profile_image() if profile else None
     rc = 0
     for law in laws:
-        out = subprocess.run(
-            [
-                str(ROOT / ".venv" / "bin" / "hil"),
-                "run",
-                scenario,
-                "--backend",
-                "virtual",
-                "--mode",
-                "lockstep",
-                "--controller",
-                law,
-                "--json",
-                "--out",
-                str(ROOT / "firmware" / "build" / "bench" / "runs"),
-            ],
-            capture_output=True,
-            text=True,
-            timeout=900,
-            check=False,
-        )
         try:
-            m = json.loads(out.stdout)["metrics"]
-        except (json.JSONDecodeError, KeyError):
-            print(json.dumps({"controller": law, "error": out.stderr[-300:]}))
+            m, _ = run_image(law, scenario, IMAGE, profile=False)
+        except RuntimeError as e:
+            print(json.dumps({"controller": law, "error": str(e)[-300:]}))
             rc = 1
             continue
         row = {
@@ -102,6 +237,28 @@ def whole_period(laws: tuple[str, ...], scenario: str) -> int:
             "scenario": scenario,
         }
         print(json.dumps(row))
+        if prof_elf is None:
+            continue
+        pm, rows = run_image(law, scenario, prof_elf, profile=True)
+        table = breakdown(rows)
+        print(
+            json.dumps(
+                {
+                    "controller": law,
+                    "profile_image_busy_max": pm.get("fw_cycles_max"),
+                    "profile_image_busy_median": pm.get("fw_cycles_median"),
+                    "profiled_periods": len(rows),
+                    "breakdown": table,
+                }
+            )
+        )
+        print(f"  {law}: per-period breakdown, RT_PROFILE image ({len(rows)} periods), cycles")
+        print(f"  {'':62s} {'min':>7s} {'mean':>7s} {'median':>7s} {'max':>7s}")
+        for name, st in table.items():
+            print(
+                f"  {name:62s} {st['min']:7.0f} {st['mean']:7.0f} {st['median']:7.0f} "
+                f"{st['max']:7.0f}"
+            )
     return rc
 
 
@@ -115,6 +272,11 @@ def main() -> int:
         metavar="LAW",
         help="also run the real image in the virtual Mega (lockstep 'balance') for these "
         f"laws (none given: {' '.join(WHOLE_LAWS)}) and print the whole-period cycles",
+    )
+    ap.add_argument(
+        "--no-breakdown",
+        action="store_true",
+        help="with --whole: skip the -DRT_PROFILE run and its per-period breakdown",
     )
     args = ap.parse_args()
     elf = ELF_PROFILE if args.profile else ELF
@@ -152,8 +314,7 @@ def main() -> int:
     )
     rc = 0 if meta.get("fx_mul_mismatch") == 0 and meta.get("rb_recip_mismatch") == 0 else 1
     if args.whole is not None:
-        subprocess.run(["make", "-s", "-C", str(ROOT / "firmware"), "avr"], check=True)
-        rc |= whole_period(tuple(args.whole) or WHOLE_LAWS, "balance")
+        rc |= whole_period(tuple(args.whole) or WHOLE_LAWS, "balance", not args.no_breakdown)
     return rc
 
 

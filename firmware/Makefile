@@ -23,6 +23,9 @@ COMMON_WARN := -Wall -Wextra -Werror -Wno-unused-parameter
 AVR_CC      := avr-gcc
 AVR_CFLAGS  := -std=c11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 $(COMMON_WARN) \
                -ffunction-sections -fdata-sections -fstack-usage -I. -DBUILD_ID='"$(BUILD_ID)"'
+# Extra defines for a variant image, e.g. the profile build of bench/firmware_cycles.py:
+# make BUILD=build/prof BUILD_ID=prof AVR_DEFS=-DRT_PROFILE build/prof/bicycle_fw.elf
+AVR_CFLAGS  += $(AVR_DEFS)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections -Wl,-Map=$(BUILD)/avr/bicycle_fw.map -lm
 
 HOST_CC     := cc

@@ -28,12 +28,38 @@ __asm__(".pushsection .init3,\"ax\",@progbits\n"
 static rt_t rt;
 
 #ifdef RT_PROFILE
-/* Profile build (-DRT_PROFILE): phase boundaries as cycles since the period's tick,
- * left in the compare/capture registers of the unused Timers 3 and 5 (stopped, pins
- * not driven) where the lockstep harness's register snapshot reads them. */
-#define PROF_STAMP(reg, start) ((reg) = (uint16_t)(cycles_now() - (start)))
+/* Profile build (-DRT_PROFILE): phase boundaries of each period as cycles since its
+ * tick, kept in RAM while it runs and published at its end, all at once, to the
+ * compare/capture/count registers of the unused Timers 3 and 5 (stopped, pins not
+ * driven), where the lockstep harness's register snapshot reads them (the fields
+ * are listed in bench/firmware_cycles.py, PROFILE_REGISTERS). ICR5 holds the
+ * period's tick (low 15 bits), 0xFFFF while it is being written. */
+#define PROF_STAMP(var, start) ((var) = (uint16_t)(cycles_now() - (start)))
+static uint32_t prof_start;             /* the period's tick, cycles */
+static uint16_t prof_law, prof_law_end; /* ctl_step entered / returned */
+static uint32_t prof_d0, prof_d1;       /* the latest drain that completed a frame */
+static uint16_t prof_isr, prof_isr_law; /* ISR counts (RX | UDRE << 8): busy, ctl_step */
+
+static void prof_isr_add(uint16_t *sum)
+{
+    uint16_t n = uart_prof_take();
+    prof_isr += n; /* no carry between the bytes: fewer than 256 of either per period */
+    if (sum) *sum = n;
+}
+
+void rt_prof_mark(uint8_t which)
+{
+    uint16_t c = (uint16_t)(cycles_now() - prof_start);
+    if (which == RT_PROF_LAW) {
+        prof_law = c;
+        prof_isr_add(0);
+    } else {
+        prof_law_end = c;
+        prof_isr_add(&prof_isr_law);
+    }
+}
 #else
-#define PROF_STAMP(reg, start) ((void)0)
+#define PROF_STAMP(var, start) ((void)0)
 #endif
 
 static uint8_t emit(void *ctx, const uint8_t *frame, uint8_t len)
@@ -86,11 +112,8 @@ int main(void)
             }
 #ifdef RT_PROFILE
             if (rt.dec.frames != frames0) {
-                /* the drain that completed a frame: start and end since the latest tick */
-                uint32_t base = tick_count() * HAL_PERIOD_CYCLES;
-                OCR5C = (uint16_t)(d0 - base);
-                PROF_STAMP(OCR5B, base);
-                GPIOR0 = (uint8_t)(tick_count() != handled);
+                prof_d0 = d0;
+                prof_d1 = cycles_now();
             }
 #endif
         }
@@ -109,30 +132,52 @@ int main(void)
              * figure the 24 000-cycle budget is about; the command's own latency
              * shows in the round trip (docs/firmware.md). */
             uint32_t start = now * HAL_PERIOD_CYCLES;
-            PROF_STAMP(ICR3, start);
 #ifdef RT_PROFILE
+            uint16_t p_seen, p_step, p_pwm, p_report;
+            prof_start = start;
+            prof_law = prof_law_end = 0;
+            PROF_STAMP(p_seen, start);
             uart_prof_take();
+            prof_isr = prof_isr_law = 0;
 #endif
             if (uart_take_rx_losses()) rt_note_rx_loss(&rt);
             rt_raw_t raw = {0, 0, 0, 0};
             uint8_t err = 0;
             if (rt_source(&rt) == PROTO_SOURCE_REAL) err = sensors_read(&raw);
             rt_out_t o = rt_step(&rt, &raw, err);
-            PROF_STAMP(OCR3A, start);
+            PROF_STAMP(p_step, start);
             pwm_write(o.duty_lean, o.duty_drive);
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
-            PROF_STAMP(OCR3B, start);
+            PROF_STAMP(p_pwm, start);
             rt_note_out_cycles(&rt, cycles_now() - start);
             rt_report(&rt, busy_prev, missed, dl, dd);
-            PROF_STAMP(OCR3C, start);
+            PROF_STAMP(p_report, start);
+#ifdef RT_PROFILE
+            prof_isr_add(0);
+#endif
             rt_adapt(&rt);
             busy_prev = cycles_now() - start;
 #ifdef RT_PROFILE
+            uint16_t isr_adapt;
+            prof_isr_add(&isr_adapt);
+            ICR5 = 0xFFFFu;
+            ICR3 = p_seen;
+            TCNT3 = prof_law;
+            OCR3A = prof_law_end;
+            TCNT5 = p_step;
+            OCR3B = p_pwm;
+            OCR3C = p_report;
             OCR5A = (uint16_t)busy_prev;
-            uint16_t isr = uart_prof_take();
-            GPIOR1 = (uint8_t)isr;        /* RX ISRs in the busy period */
-            GPIOR2 = (uint8_t)(isr >> 8); /* UDRE ISRs in the busy period */
+            OCR5C = (uint16_t)(prof_d0 - start); /* negative (int16): before the tick */
+            OCR5B = (uint16_t)(prof_d1 - start);
+            GPIOR1 = (uint8_t)prof_isr;        /* RX ISRs in the busy period */
+            GPIOR2 = (uint8_t)(prof_isr >> 8); /* UDRE ISRs in the busy period */
+            OCR0A = (uint8_t)prof_isr_law;     /* ... of them during ctl_step */
+            OCR0B = (uint8_t)(prof_isr_law >> 8);
+            OCR2A = (uint8_t)isr_adapt;        /* ... during rt_adapt */
+            OCR2B = (uint8_t)(isr_adapt >> 8);
+            ICR5 = (uint16_t)(now & 0x7FFFu);
 #endif
             continue;
         }

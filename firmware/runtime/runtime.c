@@ -244,7 +244,9 @@ rt_out_t rt_step(rt_t *rt, const rt_raw_t *real, uint8_t real_err)
          * host waited before it. */
         est_out_t e =
             est_step_raw(&rt->est, incl, rt->raw.gyro, rt->raw.fly_enc, rt->theta_ref);
+        RT_PROF_MARK(RT_PROF_LAW);
         float tau = ctl_step(&rt->ctl, &e.meas);
+        RT_PROF_MARK(RT_PROF_LAW_END);
         rt->tau = tau;
         act_result_t a = actuation_step(&rt->act, &rt->ctl, tau, e.wheel_speed_q16,
                                         rt->raw.enc, rt->x_ref);

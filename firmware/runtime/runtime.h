@@ -107,6 +107,16 @@ static inline void rt_note_out_cycles(rt_t *rt, uint32_t c)
     rt->out_cycles = c > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)c;
 }
 
+#ifdef RT_PROFILE
+/* Profile build only (-DRT_PROFILE, AVR): the HAL's stamp of a phase boundary inside
+ * rt_step (hal/main.c): RT_PROF_LAW before ctl_step, RT_PROF_LAW_END after it. */
+enum { RT_PROF_LAW = 0, RT_PROF_LAW_END = 1 };
+void rt_prof_mark(uint8_t which);
+#define RT_PROF_MARK(w) rt_prof_mark(w)
+#else
+#define RT_PROF_MARK(w) ((void)0)
+#endif
+
 static inline uint8_t rt_source(const rt_t *rt) { return rt->source; }
 
 #endif
