@@ -1,6 +1,7 @@
 /* Codec of the wire protocol (docs/protocol.md). */
 #include "protocol/protocol.h"
 
+#include <stddef.h>
 #include <string.h>
 
 #ifdef __AVR__
@@ -224,6 +225,25 @@ static int encode_fields(const proto_msg_t *msg, uint8_t *p)
     }
 }
 
+/* COBS in place over pl[0..n-1] (the payload at out+1): each zero becomes the
+ * distance to the next one, the first stored at out[0]; then the delimiter. */
+static inline __attribute__((always_inline)) uint8_t cobs_in_place(uint8_t *out, uint8_t n)
+{
+    uint8_t *code_at = out, code = 1;
+    for (uint8_t *q = out + 1, *end = out + 1 + n; q != end; q++) {
+        if (*q == 0) {
+            *code_at = code;
+            code_at = q;
+            code = 1;
+        } else {
+            code++;
+        }
+    }
+    *code_at = code;
+    out[n + 1] = 0x00;
+    return (uint8_t)(n + 2);
+}
+
 uint8_t proto_encode(const proto_msg_t *msg, uint8_t *out)
 {
     /* The payload is written at out+1 and COBS-encoded in place: each zero byte
@@ -236,20 +256,37 @@ uint8_t proto_encode(const proto_msg_t *msg, uint8_t *out)
     uint8_t n = (uint8_t)(HDR + nf);
     put_u16(pl + n, proto_crc16(pl, n));
     n = (uint8_t)(n + CRC_LEN);
+    return cobs_in_place(out, n);
+}
 
-    uint8_t *code_at = out, code = 1;
-    for (uint8_t *q = pl, *end = pl + n; q != end; q++) {
-        if (*q == 0) {
-            *code_at = code;
-            code_at = q;
-            code = 1;
-        } else {
-            code++;
-        }
-    }
-    *code_at = code;
-    out[n + 1] = 0x00;
-    return (uint8_t)(n + 2);
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+/* The struct is the wire layout on both targets (little-endian, no padding before
+ * out_cycles): the fields are one copy. */
+_Static_assert(offsetof(proto_actuator_t, seq) == 0 && offsetof(proto_actuator_t, duty_lean) == 2 &&
+                   offsetof(proto_actuator_t, duty_drive) == 4 &&
+                   offsetof(proto_actuator_t, status) == 6 && offsetof(proto_actuator_t, cycles) == 8 &&
+                   offsetof(proto_actuator_t, tau) == 12 &&
+                   offsetof(proto_actuator_t, out_cycles) == 16,
+               "proto_actuator_t is not the ACTUATOR wire layout");
+#define ACTUATOR_FIELDS(p, a) memcpy((p), (a), LEN_ACTUATOR)
+#else
+#define ACTUATOR_FIELDS(p, a)                                                                  \
+    do {                                                                                       \
+        proto_msg_t m_;                                                                        \
+        m_.type = MSG_ACTUATOR;                                                                \
+        m_.u.actuator = *(a);                                                                  \
+        encode_fields(&m_, (p));                                                               \
+    } while (0)
+#endif
+
+uint8_t proto_encode_actuator(const proto_actuator_t *a, uint8_t *out)
+{
+    uint8_t *pl = out + 1;
+    pl[0] = PROTO_VERSION;
+    pl[1] = MSG_ACTUATOR;
+    ACTUATOR_FIELDS(pl + HDR, a);
+    put_u16(pl + HDR + LEN_ACTUATOR, proto_crc16(pl, HDR + LEN_ACTUATOR));
+    return cobs_in_place(out, HDR + LEN_ACTUATOR + CRC_LEN);
 }
 
 static int str_field(const uint8_t *p, uint8_t avail, char *dst, uint8_t max)

@@ -172,6 +172,9 @@ uint16_t proto_crc16(const uint8_t *data, uint8_t len);
  * ending with the 0x00 delimiter. Returns the frame length, 0 if `msg` cannot be
  * encoded (unknown type, HELLO strings too long). */
 uint8_t proto_encode(const proto_msg_t *msg, uint8_t *out);
+/* proto_encode of an ACTUATOR, byte for byte, without the message dispatch (the one
+ * frame of every period). */
+uint8_t proto_encode_actuator(const proto_actuator_t *a, uint8_t *out);
 
 /* Decode one frame (COBS bytes without the delimiter), in place: `frame` is
  * overwritten. Fills *msg and returns PROTO_OK, or the reason it was dropped. */

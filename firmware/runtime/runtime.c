@@ -275,16 +275,11 @@ void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, in
     uint8_t overrun = cycles > RT_PERIOD_CYCLES || missed > 0;
     if (overrun) st |= PROTO_ST_OVERRUN;
     rt->sticky = 0;
-    rt->msg.type = MSG_ACTUATOR;
-    rt->msg.u.actuator.seq = rt->seq;
-    rt->msg.u.actuator.duty_lean = duty_lean;
-    rt->msg.u.actuator.duty_drive = duty_drive;
-    rt->msg.u.actuator.status = st;
-    rt->msg.u.actuator.cycles = cycles;
-    rt->msg.u.actuator.tau = rt->tau;
-    rt->msg.u.actuator.out_cycles = rt->out_cycles;
+    proto_actuator_t a = {rt->seq, duty_lean, duty_drive, st, cycles, rt->tau, rt->out_cycles};
     rt->out_cycles = 0;
-    emit_msg(rt);
+    /* the one frame of every period: its own encoder (proto_encode's bytes) */
+    uint8_t n = proto_encode_actuator(&a, rt->tx);
+    if (!rt->io.emit(rt->io.ctx, rt->tx, n)) rt->sticky |= PROTO_ST_TX_DROP;
     if (rt->new_fault) {
         rt->new_fault = 0;
         emit_fault(rt, rt->fault, rt->fault_detail);
