@@ -7,6 +7,7 @@ MCU      := atmega2560
 F_CPU    := 16000000UL
 
 CONTROL_SRC := $(wildcard control/*.c)
+CONTROL_ASM := $(wildcard control/*.S)   # AVR implementations of C kernels (AVR image only)
 PROTO_SRC   := $(wildcard protocol/*.c)
 RUNTIME_SRC := $(wildcard runtime/*.c)   # hardware-free firmware logic (safety, conversion, dispatch)
 HAL_SRC     := $(wildcard hal/*.c)       # AVR registers only: main, UART, timers, PWM, I2C/SPI, watchdog
@@ -15,7 +16,7 @@ CTEST_SRC   := $(wildcard ../tests/firmware/test_*.c)
 
 # Build id: git commit (+dirty) and a hash of the firmware sources, so a HELLO
 # names exactly what was flashed.
-SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
+SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(CONTROL_ASM) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
 GIT_REV  := $(shell git rev-parse --short=8 HEAD 2>/dev/null || echo nogit)
 BUILD_ID ?= $(GIT_REV)-$(SRC_HASH)
 
@@ -33,13 +34,18 @@ HOST_CFLAGS := -std=c11 -O2 -g $(COMMON_WARN) -fPIC -I. -DHOST_BUILD -DBUILD_ID=
 all: avr host sim
 
 # ---- AVR image --------------------------------------------------------------
-AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC))
+AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC)) \
+           $(patsubst %.S,$(BUILD)/avr/%_S.o,$(CONTROL_ASM))
 
 avr: $(if $(HAL_SRC),$(BUILD)/bicycle_fw.elf $(BUILD)/bicycle_fw.hex)
 
 $(BUILD)/avr/%.o: %.c $(wildcard */*.h)
 	@mkdir -p $(dir $@)
 	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
+
+$(BUILD)/avr/%_S.o: %.S
+	@mkdir -p $(dir $@)
+	$(AVR_CC) -mmcu=$(MCU) -c $< -o $@
 
 $(BUILD)/bicycle_fw.elf: $(AVR_OBJ)
 	$(AVR_CC) $(AVR_OBJ) $(AVR_LDFLAGS) -o $@

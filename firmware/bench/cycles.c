@@ -197,6 +197,97 @@ static void run_overhead(void)
     }
 }
 
+
+/* ---- RIBTC adaptation: AVR kernels (ribtc_avr.S) against the C path ------------------
+ * ribtc_adapt (asm update loops) and ribtc_adapt_c (the C definition) from the same
+ * state must leave the same bytes: over the bench's input sequence in every mode and
+ * set (each period's pending slot, the network as it learns), then over seeded random
+ * networks and forward-pass leftovers (any slot mask, rate and saturation). */
+#include <string.h>
+
+static ctl_t rb_chk_a, rb_chk_b;
+
+static uint16_t rb_chk_pair(void)
+{
+    rb_chk_b = rb_chk_a;
+    ribtc_adapt(&rb_chk_a.u.ribtc);
+    ribtc_adapt_c(&rb_chk_b.u.ribtc);
+    return memcmp(&rb_chk_a, &rb_chk_b, sizeof rb_chk_a) != 0;
+}
+
+static uint32_t rb_rnd_s = 4242u;
+static uint16_t rb_rnd(void)
+{
+    rb_rnd_s = rb_rnd_s * 1664525u + 1013904223u;
+    return (uint16_t)(rb_rnd_s >> 16);
+}
+/* uniform in [lo, hi] (int32, hi - lo < 2^31) */
+static int32_t rb_rnd_in(int32_t lo, int32_t hi)
+{
+    uint32_t span = (uint32_t)(hi - lo) + 1u;
+    uint32_t r = ((uint32_t)rb_rnd() << 16) | rb_rnd();
+    return lo + (int32_t)(span ? r % span : r);
+}
+
+static uint16_t check_rb_adapt_asm(void)
+{
+    uint16_t bad = 0;
+    /* 1. the bench's sequence: default, simulation set, every period, 3-slot */
+    static const int8_t cfg[4][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}};
+    for (uint8_t c = 0; c < 4; ++c) {
+        ctl_init(&rb_chk_a, CTL_RIBTC);
+        if (cfg[c][0] >= 0) ctl_set_param(&rb_chk_a, (uint8_t)cfg[c][0], (float)cfg[c][1]);
+        lcg = 12345u;
+        for (uint16_t n = 0; n < STEPS; ++n) {
+            ctl_meas_t m;
+            input(n, &m);
+            (void)ctl_step(&rb_chk_a, &m);
+            bad += rb_chk_pair();
+        }
+    }
+    /* 2. random states: parameters anywhere in their ranges (w = 1/v as the state
+     * keeps it), any forward-pass leftovers, any mask, e2 and learning rates over
+     * decades (every shift kind, the coarse clamp, the clamps of the ranges) */
+    for (uint16_t t = 0; t < 1500u; ++t) {
+        ctl_init(&rb_chk_a, CTL_RIBTC);
+        ctl_ribtc_t *p = &rb_chk_a.u.ribtc;
+        p->amortise = (uint8_t)(rb_rnd() % 3u);
+        if (rb_rnd() & 1u) p->v_floor = 0.02f + (float)(rb_rnd() & 1023u) * (0.98f / 1024.0f);
+        for (uint8_t i = 0; i < 4; ++i) p->mu[i] = (float)(1u << (rb_rnd() % 17u)) * 0.01f;
+        p->eps = (float)(1u << (rb_rnd() % 12u)) * 0.01f;
+        int32_t vlo = (int32_t)(p->v_floor * 8192.0f + 1.0f) << 16;
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k)
+            for (uint8_t j = 0; j < 3; ++j)
+                p->q[k][j] = rb_rnd_in(-(28l * 1024) << 16, (28l * 1024) << 16);
+        for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j) {
+            int32_t *m = &p->m[0][0], *v = &p->v[0][0], *r = &p->r[0][0];
+            m[j] = rb_rnd_in(-(3l * 8192) << 16, (3l * 8192) << 16);
+            /* v near the floor or the ceiling in a third of the cases */
+            uint16_t sel = rb_rnd() % 3u;
+            v[j] = sel == 0 ? vlo + (int32_t)rb_rnd() : sel == 1 ? (3l * 8192 << 16) - (int32_t)rb_rnd()
+                                                              : rb_rnd_in(vlo, 3l * 8192 << 16);
+            r[j] = rb_rnd_in(-(int32_t)26214 << 16, (int32_t)26214 << 16);
+            (&p->w[0][0])[j] = ribtc_recip_w(v[j]);
+            p->c_d[j] = (int16_t)rb_rnd();
+            p->c_bx[j] = (int16_t)rb_rnd();
+        }
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k) {
+            p->c_b[k] = (int16_t)(rb_rnd() & 0x7FFFu);
+            p->c_a[k] = (int16_t)rb_rnd();
+        }
+        /* scale of the gradients: small leftovers too, not only full-range ones */
+        uint8_t sh = (uint8_t)(rb_rnd() % 12u);
+        for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j) p->c_d[j] >>= sh;
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k) p->c_a[k] >>= (sh >> 1);
+        int16_t e = (int16_t)rb_rnd();
+        p->c_e2 = (float)e * (float)(1ul << (rb_rnd() % 12u)) * (1.0f / 65536.0f);
+        p->c_yp = (int16_t)((int16_t)rb_rnd() >> (rb_rnd() % 12u));
+        p->pending = (uint8_t)(1u + rb_rnd() % 15u);
+        bad += rb_chk_pair();
+    }
+    return bad;
+}
+
 int main(void)
 {
     TCCR1A = 0;
@@ -247,6 +338,9 @@ int main(void)
         put_u(bad);
         put_c('\r');
     }
+    put_s("rb_adapt_mismatch ");
+    put_u(check_rb_adapt_asm());
+    put_c('\r');
     put_s("sizeof_ctl ");
     put_u(ctl_sizeof());
     put_c('\r');

@@ -28,6 +28,11 @@ void ribtc_reset(ctl_ribtc_t *p);
 int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v);
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *m);
 void ribtc_adapt(ctl_ribtc_t *p);
+#ifdef __AVR__
+/* ribtc_adapt on the C kernels (the definition); ribtc_adapt uses the AVR ones
+ * (ribtc_avr.S). For the on-chip comparison in firmware/bench/cycles.c only. */
+void ribtc_adapt_c(ctl_ribtc_t *p);
+#endif
 /* 1/v (Q6.9) from v (Q2.29): the specialised path the step uses and the generic
  * pseudo-float reference it must equal (tests/firmware/test_control_laws.c). */
 int16_t ribtc_recip_w(int32_t v_st);

@@ -532,8 +532,51 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     return -(yf + ur);
 }
 
-/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left. */
-void ribtc_adapt(ctl_ribtc_t *p)
+/* The AVR implementation of the update loops (ribtc_avr.S): rb_apply and rb_apply_v
+ * bit for bit, with the 32-bit state and the product in registers (~50 cycles an
+ * element instead of ~150; v: the Newton check and the table 1/v as well). The C
+ * functions above stay the definition and the host implementation;
+ * ribtc_adapt_c runs the adaptation on them on the chip for the bench's check. */
+#if defined(__AVR__) && !defined(RB_C_KERNELS)
+#define RB_ASM 1
+void rb_apply_avr(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, int16_t m,
+                  int8_t sh, int16_t lim);
+void rb_apply_v_avr(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8_t sh,
+                    int16_t lo);
+#else
+#define RB_ASM 0
+#endif
+
+static inline __attribute__((always_inline)) void
+rb_apply_k(uint8_t hw, int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride,
+           rb_rate_t g, int16_t lim)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_avr(st, grad, n, stride, g.m, g.sh, lim);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply(st, grad, n, stride, g, lim);
+}
+
+static inline __attribute__((always_inline)) void
+rb_apply_v_k(uint8_t hw, int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t g, int16_t lo)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_v_avr(v, w, grad, g.m, g.sh, lo);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply_v(v, w, grad, g, lo);
+}
+
+/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left.
+ * hw: the AVR kernels (a constant after inlining). */
+static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, const uint8_t hw)
 {
     const uint8_t mask = p->pending;
     if (mask == 0) return;
@@ -566,10 +609,10 @@ void ribtc_adapt(ctl_ribtc_t *p)
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[0])), eps, nq, -10);
         if (g.m != 0 && g.e >= -16) g = (fx_pf_t){32768u, -16}; /* q-rate ≤ 0.5 */
         rb_rate_t gb = rb_rate(g, neg, 11, 0), gx = rb_rate(g, neg, 13, 0);
-        if (gb.m != 0) rb_apply(&p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
+        if (gb.m != 0) rb_apply_k(hw, &p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
         if (gx.m != 0) {
-            rb_apply(&p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
-            rb_apply(&p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
         }
     }
     RB_MARK(6);
@@ -577,13 +620,12 @@ void ribtc_adapt(ctl_ribtc_t *p)
     if (mask & 2u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[1])), eps, nm, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0) rb_apply(&p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
+        if (gr.m != 0) rb_apply_k(hw, &p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
     }
     if (mask & 4u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, nv, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0)
-            rb_apply_v(&p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
+        if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
     }
     if ((mask & 8u) && yp != 0) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
@@ -596,10 +638,17 @@ void ribtc_adapt(ctl_ribtc_t *p)
         fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
         fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
         rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
-        if (gr.m != 0) rb_apply(&p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
+        if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
     }
     RB_MARK(7);
 }
+
+void ribtc_adapt(ctl_ribtc_t *p) { rb_adapt_body(p, RB_ASM); }
+
+#if RB_ASM
+/* The same adaptation on the C kernels (firmware/bench/cycles.c compares the two). */
+void ribtc_adapt_c(ctl_ribtc_t *p) { rb_adapt_body(p, 0); }
+#endif
 
 /* ---- host/test access to the network in SI units (docs/controllers.md) ---- */
 void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float *y_prev)
