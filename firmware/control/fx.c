@@ -51,7 +51,7 @@ fx_pf_t fx_pf_mul(fx_pf_t a, fx_pf_t b)
 {
     fx_pf_t r = {0, 0};
     if (a.m == 0 || b.m == 0) return r;
-    uint32_t p = fx_umul(a.m, b.m); /* [2^30, 2^32) */
+    uint32_t p = fx_umul_hw(a.m, b.m); /* [2^30, 2^32); inline MULs, = fx_umul */
     if (p & 0x80000000ul) {
         r.m = (uint16_t)(p >> 16);
         r.e = (int16_t)(a.e + b.e + 16);

@@ -236,8 +236,17 @@ static rb_rate_t rb_rate(fx_pf_t g, uint8_t neg, int16_t c, uint8_t coarse)
     } else if (k >= 16) {
         m = (uint16_t)(k == 16 ? (g.m >> 15) : 0); /* below one LSB of the finest format */
     } else {
-        uint32_t v = ((uint32_t)g.m + (1ul << (k - 1))) >> k;
-        m = (uint16_t)(v > 32767u ? 32767u : v);
+        /* round(g.m / 2^k) half up = ((g.m >> (k-1)) + 1) >> 1, in 16 bits: the 32-bit
+         * form (g.m + 2^(k-1)) >> k was a variable-count loop over 4 bytes */
+        uint16_t h = g.m;
+        uint8_t j = (uint8_t)(k - 1);
+        if (j >= 8) {
+            h >>= 8;
+            j = (uint8_t)(j - 8);
+        }
+        while (j--) h >>= 1;
+        h = (uint16_t)((h >> 1) + (h & 1u));
+        m = (uint16_t)(h > 32767u ? 32767u : h);
     }
     r.m = (int16_t)(neg ? -(int16_t)m : (int16_t)m);
     r.sh = sh;
