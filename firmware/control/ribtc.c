@@ -552,6 +552,8 @@ void rb_apply_avr(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, i
                   int8_t sh, int16_t lim);
 void rb_apply_v_avr(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8_t sh,
                     int16_t lo);
+uint32_t rb_grad_m_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gm);
+uint32_t rb_grad_v_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gv);
 #else
 #define RB_ASM 0
 #endif
@@ -598,8 +600,16 @@ static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, 
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²).
      * Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
     uint32_t nm = 0, nv = 0, nh = 0;
-    if (mask & 0x0Au) nm = rb_grad_m(p, G);
-    if (mask & 0x04u) nv = rb_grad_v(p, G);
+#if RB_ASM
+    if (hw) {
+        if (mask & 0x0Au) nm = rb_grad_m_avr(p->c_a, p->c_d, &p->w[0][0], G->gm);
+        if (mask & 0x04u) nv = rb_grad_v_avr(p->c_a, p->c_d, &p->w[0][0], G->gv);
+    } else
+#endif
+    {
+        if (mask & 0x0Au) nm = rb_grad_m(p, G);
+        if (mask & 0x04u) nv = rb_grad_v(p, G);
+    }
     if (mask & 0x08u) nh = rb_grad_h(p, G);
     RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;

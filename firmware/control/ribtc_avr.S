@@ -502,3 +502,143 @@ rb_recip_update_core:
     movw  r24, r16
     movw  r30, r4
     ret
+
+/* ---------------------------------------------------------------------------------
+ * Gradients (rb_grad_m / rb_grad_v bit for bit):
+ *   uint32_t rb_grad_m_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w,
+ *                          int16_t *gm)   gm[j] = sat((sat((a·d) >> 11)·w) >> 10)
+ *   uint32_t rb_grad_v_avr(...same..., int16_t *gv)
+ *                          gv[j] = sat((sat((sat((a·d) >> 11)·d) >> 12)·w) >> 10)
+ * with a = c_a[j mod 8], d = c_d[j]; returns Σ (g·g) >> 8. Field-major here (k outer,
+ * both inputs i inside, a loaded once), the same elements and the same sum.
+ * Registers: Y c_d[k], Z w[k] (displacement 16 for i = 1), X c_a then the output
+ * (pointers kept in r5:r4 and r7:r6), count r3, sum r11..r8, products r20..r23 and
+ * r12..r15, a r17:r16, zero r2.
+ */
+
+/* h:m:l >>= cnt (arithmetic), then m:l = sat16(h:m:l) */
+.macro SAT_SHR h, m, l, cnt
+  .rept \cnt
+    asr   \h
+    ror   \m
+    ror   \l
+  .endr
+    mov   r0, \m
+    lsl   r0
+    sbc   r0, r0
+    cp    r0, \h
+    breq  .Lsok\@
+    mov   r0, \h
+    lsl   r0
+    sbc   r0, r0              /* 0xFF when negative */
+    mov   \l, r0
+    com   \l
+    mov   \m, \l
+    bst   r0, 7
+    bld   \m, 7               /* 0x8000 or 0x7FFF */
+.Lsok\@:
+.endm
+
+.macro GRAD_ELEM off, isv
+    ldd   r18, Y+\off
+    ldd   r19, Y+\off+1                                  /* d */
+    MULS16 r17, r16, r19, r18, r20, r21, r22, r23, r2   /* a·d */
+    SAT_SHR r23, r22, r21, 3                             /* pp = r22:r21 */
+  .if \isv
+    MULS16 r22, r21, r19, r18, r12, r13, r14, r15, r2   /* pp·d */
+    SAT_SHR r15, r14, r13, 4
+    mov   r21, r13
+    mov   r22, r14                                       /* t = r22:r21 */
+  .endif
+    ldd   r18, Z+\off
+    ldd   r19, Z+\off+1                                  /* w */
+    MULS16 r22, r21, r19, r18, r12, r13, r14, r15, r2
+    SAT_SHR r15, r14, r13, 2                             /* g = r14:r13 */
+    mov   r18, r13
+    mov   r19, r14
+    st    X+, r18
+    st    X+, r19
+    MULS16 r19, r18, r19, r18, r20, r21, r22, r23, r2   /* g·g ≥ 0 */
+    add   r8, r21
+    adc   r9, r22
+    adc   r10, r23
+    adc   r11, r2
+.endm
+
+.macro GRAD_FN name, isv
+    .section .text.\name,"ax",@progbits
+    .global \name
+    .type \name, @function
+\name:
+    push  r2
+    push  r3
+    push  r4
+    push  r5
+    push  r6
+    push  r7
+    push  r8
+    push  r9
+    push  r10
+    push  r11
+    push  r12
+    push  r13
+    push  r14
+    push  r15
+    push  r16
+    push  r17
+    push  r28
+    push  r29
+    clr   r2
+    movw  r4, r24
+    movw  r28, r22
+    movw  r30, r20
+    movw  r6, r18
+    clr   r8
+    clr   r9
+    movw  r10, r8
+    ldi   r16, 8
+    mov   r3, r16
+.Lgk\@:
+    movw  r26, r4
+    ld    r16, X+
+    ld    r17, X+
+    movw  r4, r26
+    movw  r26, r6
+    GRAD_ELEM 0, \isv
+    adiw  r26, 14
+    GRAD_ELEM 16, \isv
+    sbiw  r26, 16
+    movw  r6, r26
+    adiw  r28, 2
+    adiw  r30, 2
+    dec   r3
+    breq  .Lgend\@
+    rjmp  .Lgk\@
+.Lgend\@:
+    movw  r22, r8
+    movw  r24, r10
+    clr   r1
+    pop   r29
+    pop   r28
+    pop   r17
+    pop   r16
+    pop   r15
+    pop   r14
+    pop   r13
+    pop   r12
+    pop   r11
+    pop   r10
+    pop   r9
+    pop   r8
+    pop   r7
+    pop   r6
+    pop   r5
+    pop   r4
+    pop   r3
+    pop   r2
+    ret
+    .size \name, .-\name
+.endm
+
+GRAD_FN rb_grad_m_avr, 0
+GRAD_FN rb_grad_v_avr, 1
