@@ -288,6 +288,44 @@ static uint16_t check_rb_adapt_asm(void)
     return bad;
 }
 
+/* ---- RIBTC on replayed real-image measurements (replay_balance.h) ------------------
+ * The bench's synthetic sequence against what the law sees in a balance run: the
+ * adaptation's cost depends on e2 (rate shift kind) and on the network state (v, w).
+ * Rows "ribtc_replay", "_out", "_adapt" as run() prints them, plus "_adapt_<slot>"
+ * (q m v r) so the worst case of each slot is visible without the profile build. */
+#include "replay_balance.h"
+
+static void run_replay(void)
+{
+    static const char slot_name[5] = {'q', 'm', 'v', 'r', 'n'};
+    ctl_init(&ctl, CTL_RIBTC);
+    for (uint16_t n = 0; n < RB_REPLAY_N; ++n) {
+        ctl_meas_t m;
+        m.theta = (float)(int16_t)pgm_read_word(&rb_replay[n][0]) * (1.0f / 524288.0f);
+        m.theta_dot = (float)(int16_t)pgm_read_word(&rb_replay[n][1]) * (1.0f / 131072.0f);
+        m.theta_ref = 0.0f;
+        uint16_t t0 = TCNT1;
+        float tau = ctl_step(&ctl, &m);
+        uint16_t t1 = TCNT1;
+        uint8_t pend = ctl.u.ribtc.pending;
+        ctl_adapt(&ctl);
+        uint16_t t2 = TCNT1;
+        sink = tau;
+        uint8_t slot = (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+        put_s("ribtc_replay ");
+        put_u((uint16_t)(t2 - t0));
+        put_s("\rribtc_replay_out ");
+        put_u((uint16_t)(t1 - t0));
+        put_s("\rribtc_replay_adapt ");
+        put_u((uint16_t)(t2 - t1));
+        put_s("\rribtc_replay_adapt_");
+        put_c(slot_name[slot]);
+        put_c(' ');
+        put_u((uint16_t)(t2 - t1));
+        put_c('\r');
+    }
+}
+
 int main(void)
 {
     TCCR1A = 0;
@@ -357,6 +395,7 @@ int main(void)
     run("ribtc_3slot", CTL_RIBTC, 10, 1.0f, -1, 0);
     run("ribtc_sim_3slot", CTL_RIBTC, 8, 0.0f, 10, 1.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
+    run_replay();
     put_s("end\r");
     cli();
     sleep_cpu(); /* simavr ends the run on sleep with interrupts off */
