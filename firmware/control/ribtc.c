@@ -236,8 +236,17 @@ static rb_rate_t rb_rate(fx_pf_t g, uint8_t neg, int16_t c, uint8_t coarse)
     } else if (k >= 16) {
         m = (uint16_t)(k == 16 ? (g.m >> 15) : 0); /* below one LSB of the finest format */
     } else {
-        uint32_t v = ((uint32_t)g.m + (1ul << (k - 1))) >> k;
-        m = (uint16_t)(v > 32767u ? 32767u : v);
+        /* round(g.m / 2^k) half up = ((g.m >> (k-1)) + 1) >> 1, in 16 bits: the 32-bit
+         * form (g.m + 2^(k-1)) >> k was a variable-count loop over 4 bytes */
+        uint16_t h = g.m;
+        uint8_t j = (uint8_t)(k - 1);
+        if (j >= 8) {
+            h >>= 8;
+            j = (uint8_t)(j - 8);
+        }
+        while (j--) h >>= 1;
+        h = (uint16_t)((h >> 1) + (h & 1u));
+        m = (uint16_t)(h > 32767u ? 32767u : h);
     }
     r.m = (int16_t)(neg ? -(int16_t)m : (int16_t)m);
     r.sh = sh;
@@ -532,8 +541,53 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     return -(yf + ur);
 }
 
-/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left. */
-void ribtc_adapt(ctl_ribtc_t *p)
+/* The AVR implementation of the update loops (ribtc_avr.S): rb_apply and rb_apply_v
+ * bit for bit, with the 32-bit state and the product in registers (~50 cycles an
+ * element instead of ~150; v: the Newton check and the table 1/v as well). The C
+ * functions above stay the definition and the host implementation;
+ * ribtc_adapt_c runs the adaptation on them on the chip for the bench's check. */
+#if defined(__AVR__) && !defined(RB_C_KERNELS)
+#define RB_ASM 1
+void rb_apply_avr(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, int16_t m,
+                  int8_t sh, int16_t lim);
+void rb_apply_v_avr(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8_t sh,
+                    int16_t lo);
+uint32_t rb_grad_m_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gm);
+uint32_t rb_grad_v_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gv);
+#else
+#define RB_ASM 0
+#endif
+
+static inline __attribute__((always_inline)) void
+rb_apply_k(uint8_t hw, int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride,
+           rb_rate_t g, int16_t lim)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_avr(st, grad, n, stride, g.m, g.sh, lim);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply(st, grad, n, stride, g, lim);
+}
+
+static inline __attribute__((always_inline)) void
+rb_apply_v_k(uint8_t hw, int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t g, int16_t lo)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_v_avr(v, w, grad, g.m, g.sh, lo);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply_v(v, w, grad, g, lo);
+}
+
+/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left.
+ * hw: the AVR kernels (a constant after inlining). */
+static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, const uint8_t hw)
 {
     const uint8_t mask = p->pending;
     if (mask == 0) return;
@@ -546,8 +600,16 @@ void ribtc_adapt(ctl_ribtc_t *p)
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²).
      * Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
     uint32_t nm = 0, nv = 0, nh = 0;
-    if (mask & 0x0Au) nm = rb_grad_m(p, G);
-    if (mask & 0x04u) nv = rb_grad_v(p, G);
+#if RB_ASM
+    if (hw) {
+        if (mask & 0x0Au) nm = rb_grad_m_avr(p->c_a, p->c_d, &p->w[0][0], G->gm);
+        if (mask & 0x04u) nv = rb_grad_v_avr(p->c_a, p->c_d, &p->w[0][0], G->gv);
+    } else
+#endif
+    {
+        if (mask & 0x0Au) nm = rb_grad_m(p, G);
+        if (mask & 0x04u) nv = rb_grad_v(p, G);
+    }
     if (mask & 0x08u) nh = rb_grad_h(p, G);
     RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;
@@ -566,10 +628,10 @@ void ribtc_adapt(ctl_ribtc_t *p)
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[0])), eps, nq, -10);
         if (g.m != 0 && g.e >= -16) g = (fx_pf_t){32768u, -16}; /* q-rate ≤ 0.5 */
         rb_rate_t gb = rb_rate(g, neg, 11, 0), gx = rb_rate(g, neg, 13, 0);
-        if (gb.m != 0) rb_apply(&p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
+        if (gb.m != 0) rb_apply_k(hw, &p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
         if (gx.m != 0) {
-            rb_apply(&p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
-            rb_apply(&p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
         }
     }
     RB_MARK(6);
@@ -577,13 +639,12 @@ void ribtc_adapt(ctl_ribtc_t *p)
     if (mask & 2u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[1])), eps, nm, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0) rb_apply(&p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
+        if (gr.m != 0) rb_apply_k(hw, &p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
     }
     if (mask & 4u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, nv, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0)
-            rb_apply_v(&p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
+        if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
     }
     if ((mask & 8u) && yp != 0) {
         /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
@@ -596,10 +657,17 @@ void ribtc_adapt(ctl_ribtc_t *p)
         fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
         fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
         rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
-        if (gr.m != 0) rb_apply(&p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
+        if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
     }
     RB_MARK(7);
 }
+
+void ribtc_adapt(ctl_ribtc_t *p) { rb_adapt_body(p, RB_ASM); }
+
+#if RB_ASM
+/* The same adaptation on the C kernels (firmware/bench/cycles.c compares the two). */
+void ribtc_adapt_c(ctl_ribtc_t *p) { rb_adapt_body(p, 0); }
+#endif
 
 /* ---- host/test access to the network in SI units (docs/controllers.md) ---- */
 void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float *y_prev)
