@@ -46,7 +46,7 @@ def parse(lines: list[str]) -> tuple[dict[str, list[int]], dict[str, int]]:
         if len(parts) != 2:
             continue
         name, value = parts[0], int(parts[1])
-        if name in ("sizeof_ctl", "fx_mul_mismatch", "rb_recip_mismatch"):
+        if name in ("sizeof_ctl", "fx_mul_mismatch", "rb_recip_mismatch", "rb_fwd_mismatch"):
             meta[name] = value
         elif name == "overhead":
             meta[name] = value * COUNT_CYCLES
@@ -147,10 +147,12 @@ def main() -> int:
                 "timer_read_overhead": meta.get("overhead"),
                 "fx_mul_asm_vs_c_mismatches": meta.get("fx_mul_mismatch"),
                 "ribtc_recip_avr_vs_ref_mismatches": meta.get("rb_recip_mismatch"),
+                "ribtc_fwd_asm_vs_c_mismatches": meta.get("rb_fwd_mismatch"),
             }
         )
     )
-    rc = 0 if meta.get("fx_mul_mismatch") == 0 and meta.get("rb_recip_mismatch") == 0 else 1
+    checks = ("fx_mul_mismatch", "rb_recip_mismatch", "rb_fwd_mismatch")
+    rc = 0 if all(meta.get(c) == 0 for c in checks) else 1
     if args.whole is not None:
         subprocess.run(["make", "-s", "-C", str(ROOT / "firmware"), "avr"], check=True)
         rc |= whole_period(tuple(args.whole) or WHOLE_LAWS, "balance")

@@ -10,6 +10,7 @@
 #include <avr/io.h>
 #include <avr/sleep.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "control/controller.h"
 #include "control/fx.h"
@@ -244,6 +245,66 @@ int main(void)
             for (int32_t v = (1L << s) - (s > 23 ? 40 : 0); v <= (1L << s) + 40; ++v)
                 bad += ribtc_recip_w(v) != ribtc_recip_w_ref(v);
         put_s("rb_recip_mismatch ");
+        put_u(bad);
+        put_c('\r');
+    }
+    {
+        /* RIBTC's assembly forward pass (ribtc_fwd_avr) against its C definition
+         * (ribtc_fwd_c), on the chip. (1) The whole step both ways over the bench's
+         * input sequence for every initial set and amortise mode: two controllers, one
+         * stepped by ribtc_step (assembly), one by ribtc_step_c (C), each followed by its
+         * adaptation; τ and every byte of the state (c_d, c_b, c_bx, c_a, y, y_prev, the
+         * adapted network) must agree after each step. (2) The pass alone on seeded
+         * random states and inputs: full int16 ranges (every saturation), then small
+         * ones (d near 0, so the exp interpolation runs), |q| within its clamp. */
+        static ctl_t ca, cc;
+        uint16_t bad = 0;
+        for (uint8_t mode = 0; mode < 4; ++mode) {
+            ctl_init(&ca, CTL_RIBTC);
+            if (mode & 1u) ctl_set_param(&ca, 8, 0.0f);  /* simulation set */
+            if (mode & 2u) ctl_set_param(&ca, 10, 0.0f); /* every period */
+            cc = ca;
+            lcg = 12345u;
+            for (uint16_t n = 0; n < STEPS; ++n) {
+                ctl_meas_t m;
+                input(n, &m);
+                float ta = ribtc_step(&ca.u.ribtc, &m);
+                float tc = ribtc_step_c(&cc.u.ribtc, &m);
+                bad += memcmp(&ta, &tc, sizeof ta) != 0;
+                bad += memcmp(&ca, &cc, sizeof ca) != 0;
+                ribtc_adapt(&ca.u.ribtc);
+                ribtc_adapt(&cc.u.ribtc);
+                bad += memcmp(&ca, &cc, sizeof ca) != 0;
+            }
+        }
+        uint32_t s = 4242u;
+        ctl_init(&ca, CTL_RIBTC);
+        for (uint16_t n = 0; n < 3000u; ++n) {
+            /* n < 1000: full range; then values >> 4..7 (small d, b > 0) */
+            uint8_t sh = n < 1000u ? 0 : (uint8_t)(4u + (n & 3u));
+#define RB_RND() (s = s * 1664525u + 1013904223u, (int16_t)(s >> 16))
+            ctl_ribtc_t *p = &ca.u.ribtc;
+            for (uint8_t k = 0; k < CTL_RB_NF; ++k)
+                for (uint8_t j = 0; j < 3; ++j) {
+                    int32_t h = RB_RND() % 28673; /* |q| ≤ 28 (Q_HI) */
+                    p->q[k][j] = (int32_t)((uint32_t)h << 16) | (uint16_t)RB_RND();
+                }
+            for (uint8_t i = 0; i < CTL_RB_NI; ++i)
+                for (uint8_t k = 0; k < CTL_RB_NF; ++k) {
+                    p->m[i][k] = (int32_t)((uint32_t)(RB_RND() >> sh) << 16) | (uint16_t)RB_RND();
+                    p->r[i][k] = (int32_t)((uint32_t)(RB_RND() >> sh) << 16) | (uint16_t)RB_RND();
+                    p->w[i][k] = sh ? (int16_t)(RB_RND() & 0x1FFF) : RB_RND();
+                }
+            int16_t x1 = (int16_t)(RB_RND() >> sh), x2 = (int16_t)(RB_RND() >> sh);
+            int16_t yp = (int16_t)(RB_RND() >> sh);
+#undef RB_RND
+            cc = ca;
+            int32_t ya = ribtc_fwd_avr(&ca.u.ribtc, x1, x2, yp);
+            int32_t yc = ribtc_fwd_c(&cc.u.ribtc, x1, x2, yp);
+            bad += ya != yc;
+            bad += memcmp(&ca, &cc, sizeof ca) != 0;
+        }
+        put_s("rb_fwd_mismatch ");
         put_u(bad);
         put_c('\r');
     }

@@ -32,5 +32,13 @@ void ribtc_adapt(ctl_ribtc_t *p);
  * pseudo-float reference it must equal (tests/firmware/test_control_laws.c). */
 int16_t ribtc_recip_w(int32_t v_st);
 int16_t ribtc_recip_w_ref(int32_t v_st);
+/* The output phase's integer forward pass (x_r, d, b, Γ, b·ψ; returns y in Q.20):
+ * the C definition, and on the AVR its assembly implementation plus the whole step on
+ * the C pass (the bench's on-chip reference, firmware/bench/cycles.c). */
+int32_t ribtc_fwd_c(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+#ifdef __AVR__
+int32_t ribtc_fwd_avr(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+float ribtc_step_c(ctl_ribtc_t *p, const ctl_meas_t *m);
+#endif
 
 #endif

@@ -447,30 +447,22 @@ static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_gra
     return n;
 }
 
-/* Output phase: u(k) from the parameters at k (eq. 12-15, 20-21). Leaves in the state
- * what the adaptation of this period needs; ribtc_adapt applies it (the paper's
- * order: the command first, then the update to k+1). */
-float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
+/* The integer forward pass of the output phase (eq. 12-15): x_r, d, b, Γ, b·ψ from the
+ * inputs x1, x2 (Q2.13) and y(N-1) (Q4.11); leaves d, b, b·x_r, b·ψ in the state
+ * (c_d, c_b, c_bx, c_a) and returns y = Σ_k b·ψ_k in Q.20. This C is the definition
+ * and the host path; on the AVR the step runs ribtc_fwd_avr (control/ribtc_fwd_avr.c),
+ * the same arithmetic in hand-written assembly, checked against this function on the
+ * chip (firmware/bench/cycles.c, tests/firmware/test_ribtc_fwd_avr.py). */
+int32_t ribtc_fwd_c(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp)
 {
     RB_FWD;
-    /* A caller that never calls ctl_adapt still gets the combined law: the previous
-     * period's adaptation is applied before this period reads the parameters. */
-    if (p->pending) ribtc_adapt(p);
-    RB_MARK(0);
-    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
-    float e1 = meas->theta_ref - meas->theta;
-    float e2 = p->k1 * e1 - meas->theta_dot;
-    const int16_t yp = p->y_prev;
-
     /* Pass 1: x_r = x_i + r_ik·y(N-1) (eq. 12); r·2^18 × y·2^11 → Q2.13 is the high
      * word, and |r·y| ≤ 0.124·16 < 2 needs no saturation before the add. */
     {
         const int32_t *r = &p->r[0][0];
-        int16_t xi = fx_from_float_p2(e1, 13);
-        for (uint8_t k = 0; k < NF; ++k) F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
-        xi = fx_from_float_p2(e2, 13);
+        for (uint8_t k = 0; k < NF; ++k) F->xr[k] = fx_add_sat16(x1, fx_mulhi(fx_hi16(r[k]), yp));
         for (uint8_t k = NF; k < NI * NF; ++k)
-            F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
+            F->xr[k] = fx_add_sat16(x2, fx_mulhi(fx_hi16(r[k]), yp));
     }
     /* d = (x_r - m)/v */
     {
@@ -480,12 +472,11 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
         for (uint8_t j = 0; j < NI * NF; ++j)
             d[j] = fx_mulsh(fx_sub_sat16(F->xr[j], fx_hi16(m[j])), w[j], 10);
     }
-    /* s_k = Σ_i d² (≤ 2·32767² < 2^31), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
+    /* s_k = Σ_i d² (≤ 2·32768² = 2^31, as uint32), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t d0 = p->c_d[k], d1 = p->c_d[k + NF];
         p->c_b[k] = fx_exp_neg_q24_hw((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
     }
-    RB_MARK(1);
     /* Γ = b·[1, x_r1, x_r2] (eq. 15, also ∂y/∂q) */
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t bk = p->c_b[k];
@@ -505,7 +496,29 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
             y += tk >> 3; /* Q.20 */
         }
     }
+    return y;
+}
 
+typedef int32_t (*rb_fwd_fn)(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+
+/* Output phase: u(k) from the parameters at k (eq. 12-15, 20-21). Leaves in the state
+ * what the adaptation of this period needs; ribtc_adapt applies it (the paper's
+ * order: the command first, then the update to k+1). `fwd` is the integer forward
+ * pass (a constant after inlining: ribtc_fwd_avr on the chip, ribtc_fwd_c elsewhere). */
+static inline __attribute__((always_inline)) float rb_step(ctl_ribtc_t *p, const ctl_meas_t *meas,
+                                                           rb_fwd_fn fwd)
+{
+    /* A caller that never calls ctl_adapt still gets the combined law: the previous
+     * period's adaptation is applied before this period reads the parameters. */
+    if (p->pending) ribtc_adapt(p);
+    RB_MARK(0);
+    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
+    float e1 = meas->theta_ref - meas->theta;
+    float e2 = p->k1 * e1 - meas->theta_dot;
+    const int16_t yp = p->y_prev;
+    const int16_t x1 = fx_from_float_p2(e1, 13), x2 = fx_from_float_p2(e2, 13);
+    RB_MARK(1);
+    int32_t y = fwd(p, x1, x2, yp);
     RB_MARK(2);
     float yf = fx_to_float_p2(y, 20);
     float ur = p->kr * e2;
@@ -531,6 +544,15 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
      * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
     return -(yf + ur);
 }
+
+#ifdef __AVR__
+float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_avr); }
+/* The whole step on the C forward pass: the bench's on-chip reference (unused by the
+ * image, dropped by --gc-sections). */
+float ribtc_step_c(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_c); }
+#else
+float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_c); }
+#endif
 
 /* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left. */
 void ribtc_adapt(ctl_ribtc_t *p)
