@@ -304,6 +304,18 @@ int main(void)
             bad += ya != yc;
             bad += memcmp(&ca, &cc, sizeof ca) != 0;
         }
+        /* the step's input conversion (fx_from_float_p2_fast, bits only) against the
+         * soft-float fx_from_float_p2 on the chip: every exponent and sign, strided
+         * mantissas plus the first and last 16 of each binade */
+        for (uint16_t se = 0; se < 512u; ++se)
+            for (uint32_t mant = 0; mant < (1ul << 23);
+                 mant += (mant < 16u || mant >= (1ul << 23) - 16u) ? 1u : 65521u) {
+                union {
+                    uint32_t u;
+                    float f;
+                } x = {((uint32_t)se << 23) | mant};
+                bad += fx_from_float_p2_fast(x.f, 13) != fx_from_float_p2(x.f, 13);
+            }
         put_s("rb_fwd_mismatch ");
         put_u(bad);
         put_c('\r');

@@ -149,6 +149,38 @@ static inline int16_t fx_from_float_p2(float x, uint8_t sh)
     return fx_from_float(c.f, 1.0f);
 }
 
+/* fx_from_float_p2 bit for bit from the float's bits, no soft-float conversion (~200
+ * cycles -> ~60 on the AVR; host sweep in tests/firmware/test_control_laws.c, on-chip
+ * sweep in firmware/bench/cycles.c). With M the 24-bit mantissa (hidden bit set) and
+ * E = e + sh the scaled exponent, a = |x·2^sh| = M·2^(E-150) and fx_from_float's
+ * rounding (half away from zero) is R = (trunc(2a) + 1) >> 1 with trunc(2a) =
+ * M >> (149 - E). Below the saturation E ≤ 141, so the shift is ≥ 8: one byte move
+ * (M >> 8 fits 16 bits), then k = 141 - E more (k ≥ 16: trunc(2a) = 0, R = 0).
+ * R ≤ 32768: -R always fits, +32768 saturates as fx_sat16 does. */
+static inline int16_t fx_from_float_p2_fast(float x, uint8_t sh)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {x};
+    uint8_t e = fx_f32_exp(c.u);
+    uint8_t neg = (uint8_t)((uint8_t)(c.u >> 24) >> 7);
+    if (e == 0u) return 0;
+    if (e == 255u) return (c.u & 0x7FFFFFul) ? 0 : (neg ? -32768 : 32767);
+    if ((uint16_t)e + sh >= 142u) return neg ? -32768 : 32767;
+    uint8_t k = (uint8_t)(141u - sh - e);
+    if (k >= 16u) return 0;
+    uint16_t m = (uint16_t)(c.u >> 8) | 0x8000u; /* M >> 8: mantissa bits 22..8, hidden bit 15 */
+    if (k >= 8u) {
+        m >>= 8;
+        k = (uint8_t)(k - 8u);
+    }
+    while (k--) m >>= 1;
+    uint16_t r = (uint16_t)((m >> 1) + (m & 1u)); /* (m + 1) >> 1 without the 17th bit */
+    if (neg) return (int16_t)(-(int32_t)r);
+    return r > 32767u ? 32767 : (int16_t)r;
+}
+
 /* int32 -> float of v·2^-sh: int -> float conversion, then an exponent subtract. */
 static inline float fx_to_float_p2(int32_t v, uint8_t sh)
 {

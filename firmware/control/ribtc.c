@@ -516,7 +516,7 @@ static inline __attribute__((always_inline)) float rb_step(ctl_ribtc_t *p, const
     float e1 = meas->theta_ref - meas->theta;
     float e2 = p->k1 * e1 - meas->theta_dot;
     const int16_t yp = p->y_prev;
-    const int16_t x1 = fx_from_float_p2(e1, 13), x2 = fx_from_float_p2(e2, 13);
+    const int16_t x1 = fx_from_float_p2_fast(e1, 13), x2 = fx_from_float_p2_fast(e2, 13);
     RB_MARK(1);
     int32_t y = fwd(p, x1, x2, yp);
     RB_MARK(2);

@@ -227,6 +227,28 @@ static void test_ribtc_recip_w_specialised_equals_reference(void **st)
     assert_int_equal(bad, 0);
 }
 
+static void test_from_float_p2_fast_equals_reference(void **st)
+{
+    /* every exponent and sign, each with a mantissa stride plus its first and last 64
+     * patterns (rounding ties, carries into the next binade), for the shifts in use */
+    (void)st;
+    static const uint8_t shs[] = {0, 8, 11, 12, 13, 15};
+    uint32_t bad = 0;
+    for (unsigned si = 0; si < sizeof shs; ++si)
+        for (uint32_t se = 0; se < 512u; ++se)
+            for (uint32_t mant = 0; mant < (1u << 23); mant += (mant < 64u || mant >= (1u << 23) - 64u) ? 1u : 997u) {
+                union {
+                    uint32_t u;
+                    float f;
+                } x = {(se << 23) | mant};
+                bad += fx_from_float_p2_fast(x.f, shs[si]) != fx_from_float_p2(x.f, shs[si]);
+            }
+    assert_int_equal(bad, 0);
+    assert_int_equal(fx_from_float_p2_fast(4.0f, 13), 32767);
+    assert_int_equal(fx_from_float_p2_fast(-4.0f, 13), -32768);
+    assert_int_equal(fx_from_float_p2_fast(-2.5f / 8192.0f, 13), -3); /* half away from zero */
+}
+
 static void test_adapt_is_the_second_half_of_the_step(void **st)
 {
     /* ctl_step alone leaves the network as it was; ctl_adapt then moves it; for the
@@ -452,6 +474,7 @@ int main(void)
         cmocka_unit_test(test_ribtc_adaptation_bounded_with_large_errors),
         cmocka_unit_test(test_ribtc_adapts_all_four_laws),
         cmocka_unit_test(test_ribtc_recip_w_specialised_equals_reference),
+        cmocka_unit_test(test_from_float_p2_fast_equals_reference),
         cmocka_unit_test(test_adapt_is_the_second_half_of_the_step),
         cmocka_unit_test(test_nonfinite_measurement_gives_zero_and_keeps_state),
         cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
