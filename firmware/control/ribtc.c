@@ -512,19 +512,23 @@ static inline __attribute__((always_inline)) float rb_step(ctl_ribtc_t *p, const
      * period's adaptation is applied before this period reads the parameters. */
     if (p->pending) ribtc_adapt(p);
     RB_MARK(0);
-    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
+    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. Each float goes to the
+     * state (or its fixed-point input) as soon as it exists, so that little stays live
+     * across the soft-float calls (fewer saved registers on the AVR). */
     float e1 = meas->theta_ref - meas->theta;
+    const int16_t x1 = fx_from_float_p2_fast(e1, 13);
     float e2 = p->k1 * e1 - meas->theta_dot;
+    const int16_t x2 = fx_from_float_p2_fast(e2, 13);
+    p->c_e2 = e2;
+    p->u_r = p->kr * e2;
     const int16_t yp = p->y_prev;
-    const int16_t x1 = fx_from_float_p2_fast(e1, 13), x2 = fx_from_float_p2_fast(e2, 13);
+    p->c_yp = yp;
     RB_MARK(1);
     int32_t y = fwd(p, x1, x2, yp);
     RB_MARK(2);
-    float yf = fx_to_float_p2(y, 20);
-    float ur = p->kr * e2;
-    p->y = yf;
-    p->u_r = ur;
     p->y_prev = fx_shr_sat(y, 9); /* Q4.11: the recurrent input saturates at ±16 N·m */
+    float yf = fx_to_float_p2(y, 20);
+    p->y = yf;
 
     uint8_t mask = p->adapt;
     if (p->amortise) {
@@ -536,13 +540,11 @@ static inline __attribute__((always_inline)) float rb_step(ctl_ribtc_t *p, const
         mask &= slot_mask[p->amortise - 1u][p->phase];
         p->phase = (uint8_t)(p->phase + 1u == slots ? 0u : p->phase + 1u);
     }
-    p->c_e2 = e2;
-    p->c_yp = yp;
     p->pending = mask;
     RB_MARK(3);
     /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
      * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
-    return -(yf + ur);
+    return -(yf + p->u_r);
 }
 
 #ifdef __AVR__
