@@ -8,6 +8,22 @@ static float clampf(float x, float lo, float hi) { return x < lo ? lo : (x > hi 
 
 static int finite_f(float x) { return x == x && x < 3e38f && x > -3e38f; }
 
+/* clampf(x, -t, t) for t > 0 (tau_max: set only within (0, 100]) from the bits, without
+ * the two soft-float compares (~50 cycles each on the AVR): for non-negative floats the
+ * bit patterns order as the values, so |x| > t is an unsigned compare of |x|'s bits
+ * with t's; a NaN (|x|'s bits above +inf's) compares false both ways and passes, as in
+ * clampf, and |x| = t returns x itself (±t). */
+static float clamp_sym(float x, float t)
+{
+    union {
+        float f;
+        uint32_t u;
+    } a = {x}, b = {t};
+    uint32_t m = a.u & 0x7FFFFFFFul;
+    if (m <= b.u || m > 0x7F800000ul) return x;
+    return (a.u & 0x80000000ul) ? -t : t;
+}
+
 /* finite_f from the exponent bits: an exponent below 254 is |x| < 2^127 < 3e38, so the
  * float compares (~50 cycles each on the AVR) run only for the top binade. */
 static int finite_fast(float x)
@@ -67,7 +83,7 @@ float ctl_step(ctl_t *c, const ctl_meas_t *m)
     case CTL_RIBTC: tau = ribtc_step(&c->u.ribtc, m); break;
     default: return 0.0f;
     }
-    return clampf(tau, -c->tau_max, c->tau_max);
+    return clamp_sym(tau, c->tau_max);
 }
 
 int ctl_set_param(ctl_t *c, uint8_t index, float value)

@@ -249,6 +249,33 @@ static void test_from_float_p2_fast_equals_reference(void **st)
     assert_int_equal(fx_from_float_p2_fast(-2.5f / 8192.0f, 13), -3); /* half away from zero */
 }
 
+static void test_output_clamp_equals_float_compares(void **st)
+{
+    /* ctl_step's clamp to ±tau_max (from the float bits) against the float compares on
+     * the law's raw output: PID over seeded inputs spanning in-range, clamped and
+     * equal-to-the-limit outputs, for several limits */
+    (void)st;
+    static const float tmax[] = {0.001f, 0.5f, 1.5f, 3.0f, 100.0f};
+    uint32_t s = 99u, bad = 0;
+    for (unsigned ti = 0; ti < sizeof tmax / sizeof tmax[0]; ++ti) {
+        ctl_t c;
+        ctl_init(&c, CTL_PID);
+        assert_int_equal(ctl_set_param(&c, CTL_PARAM_TAU_MAX, tmax[ti]), 0);
+        for (int n = 0; n < 20000; ++n) {
+            s = s * 1664525u + 1013904223u;
+            float amp = (float)(1u << (s >> 28)) * 1e-4f;
+            ctl_meas_t m = {amp * (float)(int16_t)(s >> 8) / 32768.0f,
+                            amp * (float)(int8_t)s / 128.0f, 0.0f};
+            ctl_t raw = c;
+            float tau = ctl_step(&c, &m);
+            float r = pid_step(&raw.u.pid, &m);
+            float ref = r < -tmax[ti] ? -tmax[ti] : (r > tmax[ti] ? tmax[ti] : r);
+            bad += memcmp(&tau, &ref, sizeof tau) != 0;
+        }
+    }
+    assert_int_equal(bad, 0);
+}
+
 static void test_adapt_is_the_second_half_of_the_step(void **st)
 {
     /* ctl_step alone leaves the network as it was; ctl_adapt then moves it; for the
@@ -475,6 +502,7 @@ int main(void)
         cmocka_unit_test(test_ribtc_adapts_all_four_laws),
         cmocka_unit_test(test_ribtc_recip_w_specialised_equals_reference),
         cmocka_unit_test(test_from_float_p2_fast_equals_reference),
+        cmocka_unit_test(test_output_clamp_equals_float_compares),
         cmocka_unit_test(test_adapt_is_the_second_half_of_the_step),
         cmocka_unit_test(test_nonfinite_measurement_gives_zero_and_keeps_state),
         cmocka_unit_test(test_fixed_point_saturates_instead_of_wrapping),
