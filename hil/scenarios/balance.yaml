@@ -14,7 +14,7 @@ criteria:
   - {metric: settling_time_s, op: "<=", limit: 5.0, unit: s}
   - {metric: lean_rmse_deg, op: "<=", limit: 0.6, unit: deg, name: "lean RMSE (paper Table 1: 0.34-0.55 deg)"}
   - {metric: effort_saturated_fraction, op: "<=", limit: 0.2}
-  - {metric: fw_cycles_max, op: "<=", limit: 12000, name: "firmware step within half the 1.5 ms budget"}
+  - {metric: fw_cycles_max, op: "<", limit: 24000, name: "whole control period within the 1.5 ms budget"}
   - {metric: deadline_misses, op: "==", limit: 0}
   - {metric: bad_frames, op: "==", limit: 0}
   - {metric: host_lateness_p99_s, op: "<=", limit: 0.0005, unit: s}

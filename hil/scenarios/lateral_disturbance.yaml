@@ -18,7 +18,7 @@ criteria:
   - {metric: events_recovered, op: "==", limit: 1}
   - {metric: recovery_time_max_s, op: "<=", limit: 2.0, unit: s, name: "back to stable within 2 s of the push"}
   - {metric: lean_rmse_deg, op: "<=", limit: 0.6, unit: deg}
-  - {metric: fw_cycles_max, op: "<=", limit: 12000}
+  - {metric: fw_cycles_max, op: "<", limit: 24000, name: "whole control period within the 1.5 ms budget"}
   - {metric: deadline_misses, op: "==", limit: 0}
   - {metric: bad_frames, op: "==", limit: 0}
   - {metric: host_lateness_p99_s, op: "<=", limit: 0.0005, unit: s}

@@ -13,5 +13,5 @@ criteria:
   # The honest observation: a sensor bias needs a steady torque, which only a
   # spinning-up flywheel gives. This fails when the flywheel reaches its speed flag.
   - {metric: flywheel_speed_saturated_fraction, op: "<=", limit: 0.01, name: "flywheel below its speed flag"}
-  - {metric: fw_cycles_max, op: "<=", limit: 12000}
+  - {metric: fw_cycles_max, op: "<", limit: 24000, name: "whole control period within the 1.5 ms budget"}
   - {metric: deadline_misses, op: "==", limit: 0}

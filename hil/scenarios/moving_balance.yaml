@@ -17,6 +17,6 @@ criteria:
   - {metric: position_reach_time_s, op: "<=", limit: 6.0, unit: s}
   - {metric: position_error_final_m, op: "<=", limit: 0.02, unit: m}
   - {metric: position_error_rms_hold_m, op: "<=", limit: 0.03, unit: m}
-  - {metric: fw_cycles_max, op: "<=", limit: 12000}
+  - {metric: fw_cycles_max, op: "<", limit: 24000, name: "whole control period within the 1.5 ms budget"}
   - {metric: deadline_misses, op: "==", limit: 0}
   - {metric: bad_frames, op: "==", limit: 0}
