@@ -109,38 +109,74 @@ class PhaseTracker:
     Each ACTUATOR gives one estimate of the firmware tick: arrival stamp − the reported
     output phase (`out_cycles`: tick → duties written) − the frame's wire time (the
     transport latency stays in, as in the pre-roll estimate it is compared with). Every
-    `window` estimates, if their circular mean offset from where the grid should be
-    exceeds `tolerance`, the grid jumps by it once. This follows a real board's crystal
-    drift and the virtual Mega's slips (its simulated time drops what it cannot catch
-    up, which moves its tick phase).
+    `window` estimates, the circular mean offset from where the grid should be is taken;
+    the grid jumps by it once when it exceeds `tolerance`. This follows a real board's
+    crystal drift and the virtual Mega's slips (its simulated time drops what it cannot
+    catch up, which moves its tick phase by the dropped time, often by ±0.3–0.7 ms).
+
+    The estimate cannot tell whether the firmware used the sample: a SENSOR landing just
+    after the tick is used one tick later, and the ACTUATOR of that tick still gives the
+    same tick time (arrival − out_cycles − wire) while echoing the *previous* seq. So an
+    offset under the tolerance can still put every sample after the tick (the margin to
+    that cliff is smaller than the tolerance), and timing alone never gets the grid out.
+    The seq does: `note(..., late=True)` for an ACTUATOR that answered an older sample
+    than the newest one written before its tick. When at least `late_fraction` of a
+    window's answers were late, the window's mean offset is applied whatever its size
+    (above `min_shift`): the grid is in a wrong phase, and the estimate says by how much.
     """
 
-    __slots__ = ("_c", "_n", "_s", "lead_ns", "period_ns", "shifts", "tolerance_ns", "window")
+    __slots__ = (
+        "_c",
+        "_late",
+        "_n",
+        "_s",
+        "late_fraction",
+        "lead_ns",
+        "min_shift_ns",
+        "period_ns",
+        "shifts",
+        "tolerance_ns",
+        "window",
+    )
 
-    def __init__(self, period_ns: int, lead_ns: int, tolerance_ns: int, window: int = 16) -> None:
+    def __init__(
+        self,
+        period_ns: int,
+        lead_ns: int,
+        tolerance_ns: int,
+        window: int = 16,
+        *,
+        late_fraction: float = 0.25,
+        min_shift_ns: int = 20_000,
+    ) -> None:
         self.period_ns = period_ns
         self.lead_ns = lead_ns
         self.tolerance_ns = tolerance_ns
         self.window = window
+        self.late_fraction = late_fraction
+        self.min_shift_ns = min_shift_ns
         self.shifts: list[int] = []
         self._s = self._c = 0.0
-        self._n = 0
+        self._n = self._late = 0
 
-    def note(self, fw_tick_ns: int, grid_ns: int) -> int | None:
-        """Add one estimate; returns the shift (ns) to apply to the grid, or None."""
+    def note(self, fw_tick_ns: int, grid_ns: int, late: bool = False) -> int | None:
+        """Add one estimate (`late`: this ACTUATOR echoed an older sample than the newest
+        one written before its tick); returns the shift (ns) to apply to the grid, or None."""
         off = (fw_tick_ns - self.lead_ns - grid_ns) % self.period_ns
         a = off * (2 * math.pi / self.period_ns)
         self._s += math.sin(a)
         self._c += math.cos(a)
         self._n += 1
+        self._late += late
         if self._n < self.window:
             return None
         mean = math.atan2(self._s, self._c) * self.period_ns / (2 * math.pi)
+        wrong_phase = self._late >= self.late_fraction * self._n
         self._s = self._c = 0.0
-        self._n = 0
-        if abs(mean) <= self.tolerance_ns:
-            return None
-        return round(mean)
+        self._n = self._late = 0
+        if abs(mean) > self.tolerance_ns or (wrong_phase and abs(mean) > self.min_shift_ns):
+            return round(mean)
+        return None
 
 
 def _circular_phase(values_ns: list[int], period_ns: int) -> int:
@@ -323,9 +359,12 @@ def run_realtime(
                         counters.note_actuator(m)
                         hold.receive(m)
                         if tracker is not None:
+                            # The newest sample written before this answer's tick is the
+                            # previous tick's (`want`); an older seq = it landed too late.
                             d = tracker.note(
                                 a.t_ns - m.out_cycles * 1_000_000_000 // F_CPU_HZ - act_tx_ns,
                                 sched.next_deadline_ns,
+                                late=(want - m.seq) % SEQ_MOD in (1, 2),
                             )
                             if d is not None:
                                 tracker.shifts.append(sched.shift(d))

@@ -133,6 +133,53 @@ def test_phase_tracker_shifts_only_beyond_tolerance() -> None:
     assert not math.isnan(got[3])
 
 
+def _model_late_fraction(
+    tracker: PhaseTracker, g_ns: int, f_ns: int, windows: int, land: int = 350_000
+) -> list[float]:
+    """The loop's phase logic without a wall clock: host grid G_i = i·P + g, firmware tick
+    T_j = j·P + f; the SENSOR written at G_i lands at G_i + `land` (wire + pty), the tick
+    uses the newest sample landed before it; its ACTUATOR gives the estimate T_j + 50 µs
+    (transport latency kept in) and is `late` when it echoes an older sample than the
+    newest one written before T_j (what the loop sees as seq != want). Returns the late
+    fraction of each window; the tracker's shifts move g."""
+    p, up = tracker.period_ns, 50_000
+    out: list[float] = []
+    late_n = 0
+    for j in range(tracker.window * windows):
+        t = j * p + f_ns
+        newest_written = (t - g_ns) // p  # largest i with G_i <= T_j
+        used = (t - g_ns - land) // p  # largest i whose sample landed by T_j
+        late = used < newest_written
+        late_n += late
+        d = tracker.note(t + up, newest_written * p + g_ns, late=late)
+        if d is not None:
+            tracker.shifts.append(d)
+            g_ns += d
+        if (j + 1) % tracker.window == 0:
+            out.append(late_n / tracker.window)
+            late_n = 0
+    return out
+
+
+def test_phase_tracker_leaves_a_wrong_phase_that_timing_alone_calls_in_tolerance() -> None:
+    # The firmware tick sits 250 µs earlier than the grid wants (e.g. what a virtual
+    # Mega slip left after a partial correction): the SENSOR lands after the tick, every
+    # answer comes a period late, yet the timing offset (−250 µs) is inside the 300 µs
+    # tolerance. The ACTUATORs echo the previous seq: that must get the grid out.
+    p, lead = 1_500_000, 550_000
+    tr = PhaseTracker(p, lead, tolerance_ns=300_000)
+    f = lead - 50_000 - 250_000  # T − G = 250 µs < the 350 µs landing time
+    late = _model_late_fraction(tr, 0, f, windows=6)
+    assert late[0] == 1.0  # the model starts in the wrong phase
+    assert late[-3:] == [0.0, 0.0, 0.0], (late, tr.shifts)
+    assert tr.shifts and tr.shifts[0] == pytest.approx(-250_000, abs=1)
+    # The same −250 µs offset with a faster transport (samples land 150 µs after being
+    # written, all answers fresh) does not move the grid: the tolerance still rules.
+    tr2 = PhaseTracker(p, lead, tolerance_ns=300_000)
+    late2 = _model_late_fraction(tr2, 0, f, windows=3, land=150_000)
+    assert late2 == [0.0] * 3 and tr2.shifts == []
+
+
 def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict() -> None:
     # Stall the loop itself for 12 ms (8 periods) from its progress callback, which it
     # calls from inside the loop: no SENSOR goes out, the firmware's 3-period timeout
