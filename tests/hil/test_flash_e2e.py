@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from host_stall_retry import retry_host_stalls
 
 from hil.trace import Trace
 from hil.virtual_mega import RealtimeMega
@@ -55,31 +56,38 @@ def test_flash_then_run_on_the_flashed_build(tmp_path: Path) -> None:
         )
         assert flashed.returncode == 0, flashed.stdout + flashed.stderr
         out = tmp_path / "runs"
-        run = _hil(
-            "run",
-            "balance",
-            "--backend",
-            "serial",
-            "--mode",
-            "realtime",
-            "--port",
-            board.pty_path,
-            "--set",
-            "duration=5",
-            "--json",
-            "--out",
-            str(out),
-            timeout=120,
-        )
-        assert board.poll() is None  # the board survived both sessions
-    assert run.stdout.strip(), run.stderr
-    rec = json.loads(run.stdout.strip().splitlines()[-1])
+
+        def run_once() -> dict:
+            run = _hil(
+                "run",
+                "balance",
+                "--backend",
+                "serial",
+                "--mode",
+                "realtime",
+                "--port",
+                board.pty_path,
+                "--set",
+                "duration=5",
+                "--json",
+                "--out",
+                str(out),
+                timeout=120,
+            )
+            assert run.stdout.strip(), run.stderr
+            rec = json.loads(run.stdout.strip().splitlines()[-1])
+            # HELLO after the bootloader handed over: the build we just wrote (checked
+            # on every attempt, a mismatch is never retried).
+            meta = Trace.load(Path(rec["trace"])).meta
+            assert meta["build_id"] == BUILD_ID.read_text().strip()
+            return rec
+
+        # A run cut by a host stall is run again on the same flashed board (at most 3);
+        # any other error or a failed run is judged as it is (host_stall_retry).
+        rec, cut = retry_host_stalls(run_once, lambda r: r["error"])
+        assert board.poll() is None  # the board survived every session
     meta = Trace.load(Path(rec["trace"])).meta
-    # HELLO after the bootloader handed over: the build we just wrote.
-    assert meta["build_id"] == BUILD_ID.read_text().strip()
-    if rec["error"] and rec["error"].startswith("host stalled"):
-        pytest.skip(f"flashed and ran; the real-time run was cut by this host: {rec['error']}")
-    assert rec["error"] is None, rec["error"]
+    assert rec["error"] is None, (rec["error"], cut)
     assert meta["rig"]["backend"] == "serial"
     rt = meta["loop"]["realtime"]
     assert rt["ticks"] > 0 and rt["sched_mode"]

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from host_stall_retry import retry_host_stalls
 
 from hil.backends.base import RigConfig
 from hil.backends.virtual_realtime import VirtualRealtimeRig
@@ -32,14 +33,24 @@ def built() -> None:
 
 
 def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
-    rec = run_scenario("balance", backend="virtual", mode="realtime", out_dir=tmp_path, plots=False)
+    # A run cut by a host stall is retried (at most 3 runs, ~25 s each); a run that
+    # fails or ends with any other error is judged as it is (host_stall_retry).
+    attempts = iter(range(1, 4))
+    rec, cut = retry_host_stalls(
+        lambda: run_scenario(
+            "balance",
+            backend="virtual",
+            mode="realtime",
+            out_dir=tmp_path / f"attempt{next(attempts)}",
+            plots=False,
+        ),
+        lambda r: r.error,
+    )
     meta = rec.trace_dir / "run.json"
     m = json.loads(meta.read_text())
     rt = m["loop"]["realtime"]
     tr = Trace.load(rec.trace_dir)
-    if (m.get("error") or "").startswith("host stalled"):
-        pytest.skip(f"the real-time run was cut by this host, not the rig: {m['error']}")
-    assert m.get("error") is None, m.get("error")
+    assert m.get("error") is None, (m.get("error"), cut)
     # Behaviour, not timing: every processed tick logged with a finite lateness, the
     # counters agree with the columns, the scheduling mode is recorded.
     assert rt["sched_mode"] in ("fifo+sleep+spin+dma", "fifo+sleep+spin", "sleep+spin")
@@ -213,3 +224,17 @@ def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict(
     assert res.error is not None and "host stalled" in res.error, res.error
     assert any(f["code"] == 1 for f in res.faults)  # SENSOR_TIMEOUT reached the host
     assert 0 < len(res.trace) < 2000
+
+
+def test_host_stall_retry_retries_only_host_stalls_and_skips_with_every_reason() -> None:
+    runs = iter(["host stalled 4.1 ms at tick 9: ...", None, "host stalled 1"])
+    res, cut = retry_host_stalls(lambda: next(runs), lambda r: r)
+    assert res is None and cut == ["host stalled 4.1 ms at tick 9: ..."]
+    # Any other error (and a failed run, error None) is returned at once, never retried.
+    runs = iter(["virtual Mega exited (crashed)", "host stalled 2"])
+    res, cut = retry_host_stalls(lambda: next(runs), lambda r: r)
+    assert res == "virtual Mega exited (crashed)" and cut == []
+    stalls = iter([f"host stalled {i} ms" for i in range(1, 4)])
+    with pytest.raises(pytest.skip.Exception) as e:
+        retry_host_stalls(lambda: next(stalls), lambda r: r, attempts=3)
+    assert all(f"{i}: host stalled {i} ms" in str(e.value) for i in range(1, 4))
