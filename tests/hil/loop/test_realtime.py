@@ -44,10 +44,9 @@ def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
             out_dir=tmp_path / f"attempt{next(attempts)}",
             plots=False,
         ),
-        lambda r: r.error,
+        lambda r: json.loads((r.trace_dir / "run.json").read_text()).get("error"),
     )
-    meta = rec.trace_dir / "run.json"
-    m = json.loads(meta.read_text())
+    m = json.loads((rec.trace_dir / "run.json").read_text())
     rt = m["loop"]["realtime"]
     tr = Trace.load(rec.trace_dir)
     assert m.get("error") is None, (m.get("error"), cut)
