@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from host_stall_retry import retry_host_stalls
 
 from hil.backends.base import RigConfig
 from hil.backends.virtual_realtime import VirtualRealtimeRig
@@ -32,14 +33,23 @@ def built() -> None:
 
 
 def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
-    rec = run_scenario("balance", backend="virtual", mode="realtime", out_dir=tmp_path, plots=False)
-    meta = rec.trace_dir / "run.json"
-    m = json.loads(meta.read_text())
+    # A run cut by a host stall is retried (at most 3 runs, ~25 s each); a run that
+    # fails or ends with any other error is judged as it is (host_stall_retry).
+    attempts = iter(range(1, 4))
+    rec, cut = retry_host_stalls(
+        lambda: run_scenario(
+            "balance",
+            backend="virtual",
+            mode="realtime",
+            out_dir=tmp_path / f"attempt{next(attempts)}",
+            plots=False,
+        ),
+        lambda r: json.loads((r.trace_dir / "run.json").read_text()).get("error"),
+    )
+    m = json.loads((rec.trace_dir / "run.json").read_text())
     rt = m["loop"]["realtime"]
     tr = Trace.load(rec.trace_dir)
-    if (m.get("error") or "").startswith("host stalled"):
-        pytest.skip(f"the real-time run was cut by this host, not the rig: {m['error']}")
-    assert m.get("error") is None, m.get("error")
+    assert m.get("error") is None, (m.get("error"), cut)
     # Behaviour, not timing: every processed tick logged with a finite lateness, the
     # counters agree with the columns, the scheduling mode is recorded.
     assert rt["sched_mode"] in ("fifo+sleep+spin+dma", "fifo+sleep+spin", "sleep+spin")
@@ -133,6 +143,53 @@ def test_phase_tracker_shifts_only_beyond_tolerance() -> None:
     assert not math.isnan(got[3])
 
 
+def _model_late_fraction(
+    tracker: PhaseTracker, g_ns: int, f_ns: int, windows: int, land: int = 350_000
+) -> list[float]:
+    """The loop's phase logic without a wall clock: host grid G_i = i·P + g, firmware tick
+    T_j = j·P + f; the SENSOR written at G_i lands at G_i + `land` (wire + pty), the tick
+    uses the newest sample landed before it; its ACTUATOR gives the estimate T_j + 50 µs
+    (transport latency kept in) and is `late` when it echoes an older sample than the
+    newest one written before T_j (what the loop sees as seq != want). Returns the late
+    fraction of each window; the tracker's shifts move g."""
+    p, up = tracker.period_ns, 50_000
+    out: list[float] = []
+    late_n = 0
+    for j in range(tracker.window * windows):
+        t = j * p + f_ns
+        newest_written = (t - g_ns) // p  # largest i with G_i <= T_j
+        used = (t - g_ns - land) // p  # largest i whose sample landed by T_j
+        late = used < newest_written
+        late_n += late
+        d = tracker.note(t + up, newest_written * p + g_ns, late=late)
+        if d is not None:
+            tracker.shifts.append(d)
+            g_ns += d
+        if (j + 1) % tracker.window == 0:
+            out.append(late_n / tracker.window)
+            late_n = 0
+    return out
+
+
+def test_phase_tracker_leaves_a_wrong_phase_that_timing_alone_calls_in_tolerance() -> None:
+    # The firmware tick sits 250 µs earlier than the grid wants (e.g. what a virtual
+    # Mega slip left after a partial correction): the SENSOR lands after the tick, every
+    # answer comes a period late, yet the timing offset (−250 µs) is inside the 300 µs
+    # tolerance. The ACTUATORs echo the previous seq: that must get the grid out.
+    p, lead = 1_500_000, 550_000
+    tr = PhaseTracker(p, lead, tolerance_ns=300_000)
+    f = lead - 50_000 - 250_000  # T − G = 250 µs < the 350 µs landing time
+    late = _model_late_fraction(tr, 0, f, windows=6)
+    assert late[0] == 1.0  # the model starts in the wrong phase
+    assert late[-3:] == [0.0, 0.0, 0.0], (late, tr.shifts)
+    assert tr.shifts and tr.shifts[0] == pytest.approx(-250_000, abs=1)
+    # The same −250 µs offset with a faster transport (samples land 150 µs after being
+    # written, all answers fresh) does not move the grid: the tolerance still rules.
+    tr2 = PhaseTracker(p, lead, tolerance_ns=300_000)
+    late2 = _model_late_fraction(tr2, 0, f, windows=3, land=150_000)
+    assert late2 == [0.0] * 3 and tr2.shifts == []
+
+
 def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict() -> None:
     # Stall the loop itself for 12 ms (8 periods) from its progress callback, which it
     # calls from inside the loop: no SENSOR goes out, the firmware's 3-period timeout
@@ -166,3 +223,17 @@ def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict(
     assert res.error is not None and "host stalled" in res.error, res.error
     assert any(f["code"] == 1 for f in res.faults)  # SENSOR_TIMEOUT reached the host
     assert 0 < len(res.trace) < 2000
+
+
+def test_host_stall_retry_retries_only_host_stalls_and_skips_with_every_reason() -> None:
+    runs = iter(["host stalled 4.1 ms at tick 9: ...", None, "host stalled 1"])
+    res, cut = retry_host_stalls(lambda: next(runs), lambda r: r)
+    assert res is None and cut == ["host stalled 4.1 ms at tick 9: ..."]
+    # Any other error (and a failed run, error None) is returned at once, never retried.
+    runs = iter(["virtual Mega exited (crashed)", "host stalled 2"])
+    res, cut = retry_host_stalls(lambda: next(runs), lambda r: r)
+    assert res == "virtual Mega exited (crashed)" and cut == []
+    stalls = iter([f"host stalled {i} ms" for i in range(1, 4)])
+    with pytest.raises(pytest.skip.Exception) as e:
+        retry_host_stalls(lambda: next(stalls), lambda r: r, attempts=3)
+    assert all(f"{i}: host stalled {i} ms" in str(e.value) for i in range(1, 4))
