@@ -89,7 +89,11 @@ test: $(CTEST_BIN) $(ASAN_BIN)
 
 # ---- simavr harness ("virtual Mega") ----------------------------------------
 SIM_CFLAGS := -std=gnu11 -O2 -g -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null) -I/usr/include/simavr
-SIM_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf -lutil -lpthread
+# libsimavr linked statically when libsimavr-dev ships the archive: the core's calls
+# (one avr_run_one and its IO watches per instruction) then skip the PLT, ~14 % of the
+# harness's time (docs/virtual_mega.md). No -march=native: CI machines differ.
+SIM_LIBDIR := $(shell pkg-config --variable=libdir simavr 2>/dev/null || echo /usr/lib)
+SIM_LIBS   := $(if $(wildcard $(SIM_LIBDIR)/libsimavr.a),$(SIM_LIBDIR)/libsimavr.a -lz,$(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr)) -lelf -lutil -lpthread
 
 # Tiny AVR programs that exercise the harness (tests/firmware/sim/).
 FIXTURE_SRC := $(wildcard ../tests/firmware/sim/fixtures/*.c)

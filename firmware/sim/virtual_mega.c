@@ -23,6 +23,7 @@
 
 #include <avr_uart.h>
 #include <sim_avr.h>
+#include <sim_core.h>
 #include <sim_cycle_timers.h>
 #include <sim_elf.h>
 #include <sim_hex.h>
@@ -59,6 +60,7 @@ static struct {
 	int reset_on_open;
 	int baud_check;
 	int overrun_model;
+	int stats;
 	uint32_t quantum_us;
 	uint32_t max_catchup_us;
 	uint32_t reset_hold_ms;
@@ -417,6 +419,76 @@ static avr_cycle_count_t window_end(avr_t *a, avr_cycle_count_t when, void *para
 	return 0;
 }
 
+// Where the harness's time goes (--stats): kept per instruction/sleep, so cheap.
+static struct {
+	uint64_t requests;
+	uint64_t instructions;  // avr_run_one calls
+	uint64_t cycles;        // simulated in run_until
+	uint64_t asleep_cycles; // of which skipped in SLEEP, straight to the next cycle timer
+	uint64_t sleeps;        // sleep fast-forwards (one per cycle-timer event while asleep)
+	uint64_t timer_runs;    // calls into avr_cycle_timer_process with a timer due
+	uint64_t sim_ns;        // wall time inside run_until (lockstep)
+	uint64_t reply_ns;      // wall time encoding and writing replies
+	uint64_t wait_ns;       // wall time from a reply written to the next request read
+} stats;
+
+static uint64_t mono_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static void print_stats(void)
+{
+	fprintf(stderr,
+		"STATS requests=%llu instructions=%llu cycles=%llu asleep_cycles=%llu sleeps=%llu "
+		"timer_runs=%llu sim_ns=%llu reply_ns=%llu wait_ns=%llu\n",
+		(unsigned long long)stats.requests, (unsigned long long)stats.instructions,
+		(unsigned long long)stats.cycles, (unsigned long long)stats.asleep_cycles,
+		(unsigned long long)stats.sleeps, (unsigned long long)stats.timer_runs,
+		(unsigned long long)stats.sim_ns, (unsigned long long)stats.reply_ns,
+		(unsigned long long)stats.wait_ns);
+}
+
+// One step of simavr 1.6's avr_callback_run_raw, inlined: run one instruction (or
+// fast-forward a SLEEP to the next cycle timer), run the cycle timers that are due,
+// service interrupts. Same operations in the same order, so cycle-for-cycle the same
+// machine; what it saves is the indirect call and a call into the timer pool for
+// every instruction when no timer is due (the pool's head says when the next one is).
+static inline void step(void)
+{
+	avr_flashaddr_t new_pc = avr->pc;
+	if (avr->state == cpu_Running) {
+		new_pc = avr_run_one(avr);
+		stats.instructions++;
+	}
+	avr_cycle_count_t sleep;
+	avr_cycle_timer_slot_p t = avr->cycle_timers.timer;
+	if (t && t->when > avr->cycle) {
+		// avr_cycle_timer_process's own early exit, including its side effect.
+		sleep = t->when - avr->cycle;
+		avr_cycle_count_t run = sleep < avr->run_cycle_limit ? sleep : avr->run_cycle_limit;
+		avr->run_cycle_count = run ? run : 1;
+	} else {
+		sleep = avr_cycle_timer_process(avr);
+		stats.timer_runs++;
+	}
+	avr->pc = new_pc;
+	if (avr->state == cpu_Sleeping) {
+		if (!avr->sreg[S_I]) {
+			avr->state = cpu_Done; // "sleeping with interrupts off"
+			return;
+		}
+		avr->sleep(avr, sleep);
+		avr->cycle += 1 + sleep;
+		stats.sleeps++;
+		stats.asleep_cycles += 1 + sleep;
+	}
+	if ((avr->state == cpu_Running || avr->state == cpu_Sleeping) && avr->interrupt_state)
+		avr_service_interrupts(avr);
+}
+
 // Run until the cycle counter reaches `target` (overshoot: at most one instruction).
 static void run_until(uint64_t target)
 {
@@ -424,9 +496,10 @@ static void run_until(uint64_t target)
 		return;
 	// A timer at the window end stops a SLEEP from skipping past it.
 	avr_cycle_timer_register(avr, target - avr->cycle, window_end, NULL);
+	uint64_t c0 = avr->cycle;
 	while (avr->cycle < target) {
 		avr_flashaddr_t pc = avr->pc;
-		avr->run(avr);
+		step();
 		if (avr->state != cpu_Running && avr->state != cpu_Sleeping)
 			break;
 		if (avr->pc == pc && !avr->sreg[S_I] && avr->state == cpu_Running &&
@@ -435,6 +508,7 @@ static void run_until(uint64_t target)
 			break;
 		}
 	}
+	stats.cycles += avr->cycle - c0;
 }
 
 // ---- lockstep mode ------------------------------------------------------------
@@ -507,12 +581,14 @@ static int lockstep_loop(void)
 {
 	static uint8_t chunk[65536];
 	uint64_t nominal = avr->cycle; // window boundaries never drift with overshoot
+	uint64_t t_replied = mono_ns();
 	for (;;) {
 		uint8_t op;
 		if (stop_signal)
 			return 0;
 		if (read_full(&op, 1) != 0)
 			return stop_signal ? 0 : 0; // EOF: the host went away
+		stats.requests++;
 		if (op == VM_OP_QUIT)
 			return 0;
 		if (op == VM_OP_RESET) {
@@ -520,6 +596,7 @@ static int lockstep_loop(void)
 			halted = 0;
 			nominal = avr->cycle;
 			write_reply(0);
+			t_replied = mono_ns();
 			continue;
 		}
 		if (op != VM_OP_ADVANCE) {
@@ -547,19 +624,18 @@ static int lockstep_loop(void)
 				}
 		}
 		nominal += cycles;
+		uint64_t t_req = mono_ns();
+		stats.wait_ns += t_req - t_replied;
 		run_until(nominal);
+		uint64_t t_run = mono_ns();
+		stats.sim_ns += t_run - t_req;
 		write_reply(flags & VM_ADV_WANT_REGS);
+		t_replied = mono_ns();
+		stats.reply_ns += t_replied - t_run;
 	}
 }
 
 // ---- real-time mode -------------------------------------------------------------
-
-static uint64_t mono_ns(void)
-{
-	struct timespec ts;
-	clock_gettime(CLOCK_MONOTONIC, &ts);
-	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
-}
 
 static uint32_t speed_to_baud(speed_t s)
 {
@@ -734,6 +810,7 @@ static void usage(void)
 	      "  --reset-hold-ms N      real time: reset pulse length on open (default 20)\n"
 	      "  --no-baud-check        real time: do not garble on a baud mismatch\n"
 	      "  --no-overrun-model     allow simavr's 64-byte RX FIFO (real chip: 2)\n"
+	      "  --stats                on exit, print a STATS line (time and work split) to stderr\n"
 	      "  --quantum-us N         real time: wall-clock sync quantum (default 150)\n"
 	      "  --max-catchup-us N     real time: catch-up cap after a stall (default 1000)\n",
 	      stderr);
@@ -761,7 +838,8 @@ int main(int argc, char **argv)
 		O_NOBAUD,
 		O_NOOVR,
 		O_QUANTUM,
-		O_CATCHUP
+		O_CATCHUP,
+		O_STATS
 	};
 	static const struct option lo[] = {{"lockstep", no_argument, 0, O_LOCKSTEP},
 					   {"realtime", no_argument, 0, O_REALTIME},
@@ -773,6 +851,7 @@ int main(int argc, char **argv)
 					   {"no-overrun-model", no_argument, 0, O_NOOVR},
 					   {"quantum-us", required_argument, 0, O_QUANTUM},
 					   {"max-catchup-us", required_argument, 0, O_CATCHUP},
+					   {"stats", no_argument, 0, O_STATS},
 					   {"help", no_argument, 0, 'h'},
 					   {0, 0, 0, 0}};
 	int c;
@@ -790,6 +869,7 @@ int main(int argc, char **argv)
 		case O_CATCHUP:
 			opt.max_catchup_us = parse_u32("--max-catchup-us", optarg, 0, 10000000);
 			break;
+		case O_STATS: opt.stats = 1; break;
 		case 'h': usage(); return 0;
 		default: usage(); return 2;
 		}
@@ -844,6 +924,8 @@ int main(int argc, char **argv)
 	}
 	save_flash_image();
 	fflush(stdout);
+	if (opt.stats)
+		print_stats();
 	avr_terminate(avr);
 	return rc;
 }
