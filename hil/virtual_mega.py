@@ -37,7 +37,9 @@ _ADVANCE_HEADER = struct.Struct("<cBHI")
 _CHUNK_HEADER = struct.Struct("<IH")
 _REPLY_MAGIC = ord("a")
 _HAS_REGS = 0x01
+_BYTE = [bytes((i,)) for i in range(256)]
 IO_BASE = 0x20
+IO_SNAPSHOT_LEN = 0x1E0
 
 # Data-space addresses (ATmega2560 datasheet, register summary) of the registers that
 # decide what reaches the motor pins: timer modes, compare values, direction ports.
@@ -102,7 +104,7 @@ class IoSnapshot(BaseModel):
     """Raw IO space 0x20..0x1FF of the chip at the end of an advance."""
 
     model_config = ConfigDict(frozen=True)
-    data: bytes = Field(min_length=0x1E0, max_length=0x1E0)
+    data: bytes = Field(min_length=IO_SNAPSHOT_LEN, max_length=IO_SNAPSHOT_LEN)
 
     def reg(self, address: int, width: int = 1) -> int:
         if not IO_BASE <= address <= IO_BASE + len(self.data) - width:
@@ -207,6 +209,8 @@ class LockstepMega:
         self._p = proc
         self.timeout = timeout
         self._buf = bytearray()
+        self._outstanding = 0  # requests submitted, replies not yet collected
+        self.stats: dict[str, int] | None = None  # the harness's STATS line (--stats), at close
         assert proc.proc.stdin is not None and proc.proc.stdout is not None
         self._in = proc.proc.stdin.fileno()
         self._out = proc.proc.stdout.fileno()
@@ -225,6 +229,19 @@ class LockstepMega:
             raise FileNotFoundError(f"firmware: no such file {fw}")
         return cls(_Process([harness_path(), "--lockstep", *extra_args, fw], False), timeout)
 
+    @classmethod
+    def replay(cls, firmware: str | os.PathLike[str], requests: bytes) -> tuple[bytes, float]:
+        """Feed a recorded request stream to a fresh harness in one go (no host in the
+        loop): its reply stream and the harness's own wall time, for benchmarks."""
+        t0 = time.perf_counter()
+        out = subprocess.run(
+            [harness_path(), "--lockstep", str(firmware)], input=requests, capture_output=True
+        )
+        wall = time.perf_counter() - t0
+        if out.returncode != 0:
+            raise HarnessError(f"replay: exit code {out.returncode}: {out.stderr.decode()}")
+        return out.stdout, wall
+
     @property
     def pid(self) -> int:
         return self._p.proc.pid
@@ -242,6 +259,19 @@ class LockstepMega:
         """Run `cycles` cycles. `rx` holds (offset in cycles from the start of this
         window, bytes) to send to UART0 RX; bytes go at the UART's frame rate, never
         faster, and queue behind earlier ones."""
+        if self._outstanding:
+            raise HarnessError("protocol: advance() while submitted requests are uncollected")
+        self.submit(cycles, rx, regs)
+        return self.collect()
+
+    def submit(
+        self,
+        cycles: int,
+        rx: Iterable[tuple[int, bytes]] = (),
+        regs: bool = False,
+    ) -> None:
+        """Send the request of `advance` without waiting: the harness runs the window
+        while the caller works; `collect` returns the replies in order."""
         if not 0 <= cycles < 2**32:
             raise ValueError(f"cycles: {cycles} is not in [0, 2**32)")
         parts = []
@@ -258,6 +288,13 @@ class LockstepMega:
             raise ValueError(f"rx: {n} chunks, at most 65535 per advance")
         msg = _ADVANCE_HEADER.pack(b"A", _HAS_REGS if regs else 0, n, cycles) + b"".join(parts)
         self._send(msg)
+        self._outstanding += 1
+
+    def collect(self) -> AdvanceResult:
+        """The reply to the oldest submitted request (blocks up to `timeout`)."""
+        if not self._outstanding:
+            raise HarnessError("protocol: collect() with no submitted request")
+        self._outstanding -= 1
         self.last = self._read_reply()
         return self.last
 
@@ -266,6 +303,8 @@ class LockstepMega:
 
     def reset(self) -> AdvanceResult:
         """Reset the chip (as the RESET pin); pending RX/TX bytes are discarded."""
+        if self._outstanding:
+            raise HarnessError("protocol: reset() while submitted requests are uncollected")
         self._send(b"R")
         self.last = self._read_reply()
         return self.last
@@ -303,12 +342,18 @@ class LockstepMega:
         if magic != _REPLY_MAGIC:
             raise HarnessError(f"protocol: bad reply magic 0x{magic:02x}")
         raw = self._read_exact(_TX_RECORD.size * n_tx, deadline)
-        tx = [(c, bytes((b,))) for c, b in _TX_RECORD.iter_unpack(raw)]
+        tx = [(c, _BYTE[b]) for c, b in _TX_RECORD.iter_unpack(raw)]
         regs = None
         if flags & _HAS_REGS:
             (length,) = struct.unpack("<H", self._read_exact(2, deadline))
-            regs = IoSnapshot(data=self._read_exact(length, deadline))
-        return AdvanceResult(
+            if length != IO_SNAPSHOT_LEN:
+                raise HarnessError(
+                    f"protocol: IO snapshot of {length} bytes, not {IO_SNAPSHOT_LEN}"
+                )
+            regs = IoSnapshot.model_construct(data=self._read_exact(length, deadline))
+        # Built without validation: every field comes typed from the struct above (the
+        # state is checked by CpuState); this is on the loop's per-tick path.
+        return AdvanceResult.model_construct(
             cycle=cycle,
             state=CpuState(state),
             pc=pc,
@@ -327,7 +372,11 @@ class LockstepMega:
                 self._p.proc.wait(self.timeout)
             except (HarnessError, subprocess.TimeoutExpired):
                 pass
-        return self._p.stop(self.timeout)
+        rc = self._p.stop(self.timeout)
+        for line in self._p.stderr_text().splitlines():
+            if line.startswith("STATS "):
+                self.stats = {k: int(v) for k, v in (f.split("=") for f in line.split()[1:])}
+        return rc
 
     def __enter__(self) -> LockstepMega:
         return self

@@ -288,6 +288,23 @@ class LockstepRig(Rig):
         """One control period (1.5 ms of simulated time): deliver `frames` (in order, from
         the period's start, back to back at line rate), run the firmware, collect."""
 
+    _held: list[bytes] | None = None
+
+    def submit(self, frames: Sequence[bytes]) -> None:
+        """`period` in two halves, so the host can work while the rig runs: start the
+        period; `collect` returns its `PeriodIO`. One period outstanding at most. A
+        back-end whose firmware runs elsewhere (the virtual Mega's harness process)
+        overrides both; the default holds the frames and runs `period` in `collect`."""
+        if self._held is not None:
+            raise RigError(f"{self.backend}: a period is already submitted")
+        self._held = list(frames)
+
+    def collect(self) -> PeriodIO:
+        frames, self._held = self._held, None
+        if frames is None:
+            raise RigError(f"{self.backend}: collect() with no period submitted")
+        return self.period(frames)
+
     def prime(self, sample: Sensor) -> None:
         """Deliver the run's first SENSOR sample before arming (so the firmware never
         steps on a sample that is not the plant's), and align the period boundaries to

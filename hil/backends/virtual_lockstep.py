@@ -81,6 +81,8 @@ class VirtualLockstepRig(LockstepRig):
         self._pending = bytearray()
         self._nominal = 0  # cycle at the end of the last requested window
         self._aligned = False
+        self._submitted_start: int | None = None  # a period sent, its reply not collected
+        self._submitted_sensor = False
         self.phase: dict[str, int] | None = None  # alignment facts, for the trace meta
         self.rx_dropped = 0
         self.resets = 0
@@ -97,13 +99,27 @@ class VirtualLockstepRig(LockstepRig):
     def _advance(
         self, cycles: int, rx: Sequence[tuple[int, bytes]] = (), regs: bool = False
     ) -> tuple[AdvanceResult, list[Received]]:
+        if self._submitted_start is not None:
+            raise RigError("virtual: collect the submitted period first")
+        self._submit(cycles, rx, regs)
+        return self._collect()
+
+    def _submit(self, cycles: int, rx: Sequence[tuple[int, bytes]], regs: bool) -> None:
         if self.mega is None:
             raise RigError("virtual: rig is not open")
         try:
-            res = self.mega.advance(cycles, rx=[(o, b) for o, b in rx if b], regs=regs)
+            self.mega.submit(cycles, rx=[(o, b) for o, b in rx if b], regs=regs)
         except HarnessError as e:
             raise RigError(f"virtual Mega harness: {e}") from None
         self._nominal += cycles
+
+    def _collect(self) -> tuple[AdvanceResult, list[Received]]:
+        if self.mega is None:
+            raise RigError("virtual: rig is not open")
+        try:
+            res = self.mega.collect()
+        except HarnessError as e:
+            raise RigError(f"virtual Mega harness: {e}") from None
         if res.state.dead:
             raise RigError(
                 f"virtual Mega: firmware CPU {res.state.name.lower()} at pc 0x{res.pc:x} "
@@ -167,9 +183,25 @@ class VirtualLockstepRig(LockstepRig):
         return self._advance(cycles, [(0, self._take_pending())])[1]
 
     def period(self, frames: Sequence[bytes]) -> PeriodIO:
+        self.submit(frames)
+        return self.collect()
+
+    def submit(self, frames: Sequence[bytes]) -> None:
+        """Send the period's request and return at once: the harness (its own process)
+        runs the 24 000 cycles while the host integrates the plant."""
+        if self._submitted_start is not None:
+            raise RigError("virtual: a period is already submitted")
         start = self._nominal
         data = b"".join(frames) + self._take_pending()
-        res, rs = self._advance(PERIOD_CYCLES, [(0, data)], regs=self.check_pwm)
+        self._submit(PERIOD_CYCLES, [(0, data)], self.check_pwm)
+        self._submitted_start, self._submitted_sensor = start, bool(frames)
+
+    def collect(self) -> PeriodIO:
+        start, had_frames = self._submitted_start, self._submitted_sensor
+        if start is None:
+            raise RigError("virtual: collect() with no period submitted")
+        self._submitted_start = None
+        res, rs = self._collect()
         pwm = None
         if res.regs is not None:
             a = res.regs.reg(_OCR4A, 2)
@@ -178,7 +210,7 @@ class VirtualLockstepRig(LockstepRig):
             pwm = (-a if port & 0x01 else a, -b if port & 0x02 else b)
         return PeriodIO(
             received=rs,
-            sensor_cycle=start if frames else None,
+            sensor_cycle=start if had_frames else None,
             rx_dropped=res.rx_dropped,
             pwm=pwm,
         )

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.backends.base import LockstepRig, RigError
+from hil.backends.base import LockstepRig, Received, RigError
 from hil.loop.common import (
     SEQ_MOD,
     DutyHold,
@@ -41,7 +41,7 @@ from hil.mqtt.ring import active as telemetry_ring
 from hil.protocol import Ack, Actuator, Fault, FaultCode, Hello
 from hil.trace import TraceBuilder
 from hil.virtual_mega import F_CPU_HZ
-from plant_emulator import Plant
+from plant_emulator import Plant, PlantState, SensorReadings
 
 Progress = Callable[[int, int], None]
 
@@ -55,6 +55,13 @@ class LoopResult:
     @property
     def ticks(self) -> int:
         return len(self.builder)
+
+
+def _ends_run(received: list[Received]) -> bool:
+    """A frame the loop turns into a RigError (firmware reset, NAK mid-run)."""
+    return any(
+        isinstance(r.msg, Hello) or (isinstance(r.msg, Ack) and not r.msg.ok) for r in received
+    )
 
 
 def _fault_name(code: int) -> str:
@@ -119,19 +126,48 @@ def run_lockstep(
         res.meta = {"link": link.summary(), "fault_injection": inj.summary()}
         return res
 
+    def submit(
+        k: int,
+    ) -> tuple[PlantState, SensorReadings, float, int, float, float, RigError | None]:
+        """Sample the plant at t_k and start tick k's period on the rig. A failure to
+        start it is tick k's error, raised when tick k begins."""
+        start = plant.state
+        rd = plant.sensor_readings()
+        t = start.t
+        seq = (k + 1) % SEQ_MOD
+        tr = theta_ref(t)
+        xr = x_ref(t) if x_ref is not None else 0.0
+        _, frame = sensor_frame(seq, rd, xr if x_ref is not None else None)
+        wire = inj.apply(k, frame)
+        try:
+            rig.submit([wire] if wire is not None else [])
+        except RigError as e:
+            return start, rd, t, seq, tr, xr, e
+        return start, rd, t, seq, tr, xr, None
+
     k = 0
     stopped = "duration"
     try:
+        nxt = submit(0) if ticks else None
         for k in range(ticks):
-            start = plant.state
-            rd = plant.sensor_readings()
-            t = start.t
-            seq = (k + 1) % SEQ_MOD
-            tr = theta_ref(t)
-            xr = x_ref(t) if x_ref is not None else 0.0
-            _, frame = sensor_frame(seq, rd, xr if x_ref is not None else None)
-            wire = inj.apply(k, frame)
-            io = rig.period([wire] if wire is not None else [])
+            assert nxt is not None
+            start, rd, t, seq, tr, xr, failed = nxt
+            nxt = None
+            if failed is not None:
+                raise failed
+            # The plant's tick k runs on the duty held from tick k-1 (the ZOH rule), so
+            # it is integrated while the rig runs period k; tick k+1's period starts as
+            # soon as period k is in, and the rig runs it while tick k's answers are
+            # processed. Same calls in the same order as one tick at a time: a firmware
+            # reset or NAK in period k, the fall, the end and a progress report (which
+            # may stop the rig) all come before tick k+1's sample is taken.
+            duty_lean, duty_drive = hold.lean, hold.drive
+            end = hold.apply(plant)
+            io = rig.collect()
+            more = k + 1 < ticks and not (stop_on_fall and end.fallen)
+            reporting = progress is not None and (k + 1) % progress_every == 0
+            if more and not reporting and not _ends_run(io.received):
+                nxt = submit(k + 1)
 
             answer: Actuator | None = None
             answer_cycle: int | None = None
@@ -184,8 +220,6 @@ def run_lockstep(
                         }
             prev_pwm, prev_last = io.pwm, last if last is not None else prev_last
 
-            duty_lean, duty_drive = hold.lean, hold.drive
-            end = hold.apply(plant)
             hold.advance()
             rec = TickRecord(
                 start=start,
@@ -205,11 +239,14 @@ def run_lockstep(
             builder.append_row(row(rec))
             if tele is not None:
                 tele.offer(k, rec)
-            if progress is not None and (k + 1) % progress_every == 0:
+            if reporting:
+                assert progress is not None
                 progress(k + 1, ticks)
             if stop_on_fall and end.fallen:
                 stopped = "fallen"
                 break
+            if more and nxt is None:
+                nxt = submit(k + 1)
     except RigError as e:
         res.error = f"tick {k} (t = {k * dt:.4f} s): {e}"
         stopped = "error"
