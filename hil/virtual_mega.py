@@ -346,14 +346,8 @@ class LockstepMega:
         regs = None
         if flags & _HAS_REGS:
             (length,) = struct.unpack("<H", self._read_exact(2, deadline))
-            if length != IO_SNAPSHOT_LEN:
-                raise HarnessError(
-                    f"protocol: IO snapshot of {length} bytes, not {IO_SNAPSHOT_LEN}"
-                )
-            regs = IoSnapshot.model_construct(data=self._read_exact(length, deadline))
-        # Built without validation: every field comes typed from the struct above (the
-        # state is checked by CpuState); this is on the loop's per-tick path.
-        return AdvanceResult.model_construct(
+            regs = IoSnapshot(data=self._read_exact(length, deadline))
+        return AdvanceResult(
             cycle=cycle,
             state=CpuState(state),
             pc=pc,

@@ -439,16 +439,23 @@ static uint64_t mono_ns(void)
 	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
+static uint64_t cpu_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
 static void print_stats(void)
 {
 	fprintf(stderr,
 		"STATS requests=%llu instructions=%llu cycles=%llu asleep_cycles=%llu sleeps=%llu "
-		"timer_runs=%llu sim_ns=%llu reply_ns=%llu wait_ns=%llu\n",
+		"timer_runs=%llu sim_ns=%llu reply_ns=%llu wait_ns=%llu cpu_ns=%llu\n",
 		(unsigned long long)stats.requests, (unsigned long long)stats.instructions,
 		(unsigned long long)stats.cycles, (unsigned long long)stats.asleep_cycles,
 		(unsigned long long)stats.sleeps, (unsigned long long)stats.timer_runs,
 		(unsigned long long)stats.sim_ns, (unsigned long long)stats.reply_ns,
-		(unsigned long long)stats.wait_ns);
+		(unsigned long long)stats.wait_ns, (unsigned long long)cpu_ns());
 }
 
 // One step of simavr 1.6's avr_callback_run_raw, inlined: run one instruction (or
@@ -588,9 +595,9 @@ static int lockstep_loop(void)
 			return 0;
 		if (read_full(&op, 1) != 0)
 			return stop_signal ? 0 : 0; // EOF: the host went away
-		stats.requests++;
 		if (op == VM_OP_QUIT)
 			return 0;
+		stats.requests++;
 		if (op == VM_OP_RESET) {
 			chip_reset();
 			halted = 0;

@@ -63,6 +63,7 @@ class VirtualLockstepRig(LockstepRig):
         sensor_lead_cycles: int = DEFAULT_SENSOR_LEAD_CYCLES,
         check_pwm: bool = True,
         reply_timeout_s: float = 1.0,
+        harness_args: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if not SENSOR_WIRE_CYCLES <= sensor_lead_cycles < PERIOD_CYCLES:
@@ -75,6 +76,7 @@ class VirtualLockstepRig(LockstepRig):
         self.sensor_lead_cycles = sensor_lead_cycles
         self.check_pwm = check_pwm
         self.reply_timeout_s = reply_timeout_s
+        self.harness_args = tuple(harness_args)  # extra harness flags, e.g. ("--stats",)
         self.mega: LockstepMega | None = None
         self._dec = StreamDecoder()
         self._partial = bytearray()
@@ -86,6 +88,7 @@ class VirtualLockstepRig(LockstepRig):
         self.phase: dict[str, int] | None = None  # alignment facts, for the trace meta
         self.rx_dropped = 0
         self.resets = 0
+        self.harness_stats: dict[str, int] | None = None  # with --stats, after close
 
     @property
     def decoder(self) -> StreamDecoder:
@@ -145,7 +148,9 @@ class VirtualLockstepRig(LockstepRig):
         if not self.firmware.is_file():
             raise RigError(f"firmware: no such file {self.firmware} (make -C firmware avr)")
         try:
-            self.mega = LockstepMega.start(self.firmware, timeout=self.reply_timeout_s)
+            self.mega = LockstepMega.start(
+                self.firmware, *self.harness_args, timeout=self.reply_timeout_s
+            )
         except HarnessError as e:
             raise RigError(f"virtual Mega harness: {e}") from None
         self._nominal = self.mega.cycle
@@ -166,6 +171,7 @@ class VirtualLockstepRig(LockstepRig):
             try:
                 self.mega.close()
             finally:
+                self.harness_stats = self.mega.stats
                 self.mega = None
 
     def send(self, data: bytes) -> None:
@@ -183,12 +189,18 @@ class VirtualLockstepRig(LockstepRig):
         return self._advance(cycles, [(0, self._take_pending())])[1]
 
     def period(self, frames: Sequence[bytes]) -> PeriodIO:
-        self.submit(frames)
-        return self.collect()
+        self._submit_period(frames)
+        return self._collect_period()
 
     def submit(self, frames: Sequence[bytes]) -> None:
         """Send the period's request and return at once: the harness (its own process)
         runs the 24 000 cycles while the host integrates the plant."""
+        self._submit_period(frames)
+
+    def collect(self) -> PeriodIO:
+        return self._collect_period()
+
+    def _submit_period(self, frames: Sequence[bytes]) -> None:
         if self._submitted_start is not None:
             raise RigError("virtual: a period is already submitted")
         start = self._nominal
@@ -196,7 +208,7 @@ class VirtualLockstepRig(LockstepRig):
         self._submit(PERIOD_CYCLES, [(0, data)], self.check_pwm)
         self._submitted_start, self._submitted_sensor = start, bool(frames)
 
-    def collect(self) -> PeriodIO:
+    def _collect_period(self) -> PeriodIO:
         start, had_frames = self._submitted_start, self._submitted_sensor
         if start is None:
             raise RigError("virtual: collect() with no period submitted")

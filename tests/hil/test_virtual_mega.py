@@ -106,3 +106,37 @@ def test_realtime_poll_reports_a_dead_harness() -> None:
     reason = m.poll()
     assert reason is not None and "-9" in reason
     m.stop()
+
+
+def test_submitted_requests_answer_in_order_like_advance() -> None:
+    windows = [(24_000, [(0, b"\x01\x02")]), (10_000, []), (30_000, [(500, b"abc")])]
+    with LockstepMega.start(ECHO) as a, LockstepMega.start(ECHO) as b:
+        one_by_one = [a.advance(c, rx=rx, regs=True) for c, rx in windows]
+        for c, rx in windows:
+            b.submit(c, rx=rx, regs=True)  # all in flight before the first reply is read
+        with pytest.raises(HarnessError, match="uncollected"):
+            b.advance(10)
+        with pytest.raises(HarnessError, match="uncollected"):
+            b.reset()
+        pipelined = [b.collect() for _ in windows]
+        with pytest.raises(HarnessError, match="no submitted request"):
+            b.collect()
+        assert pipelined == one_by_one
+        assert b.advance(0).cycle == a.advance(0).cycle  # still in step
+
+
+def test_stats_line_accounts_for_every_cycle() -> None:
+    m = LockstepMega.start(ECHO, "--stats")
+    m.advance(48_000, rx=[(0, b"x" * 20)])
+    m.advance(24_000)
+    m.close()
+    s = m.stats
+    assert s is not None
+    assert s["requests"] == 3  # the start's advance(0) and two windows
+    assert 72_000 <= s["cycles"] < 72_010  # overshoot: at most one instruction per window
+    assert 0 < s["asleep_cycles"] < s["cycles"]  # the echo fixture sleeps between bytes
+    assert s["instructions"] > 0 and s["sleeps"] > 0
+    assert s["sim_ns"] > 0 and s["cpu_ns"] > 0
+    with LockstepMega.start(ECHO) as plain:
+        pass
+    assert plain.stats is None  # only on request

@@ -101,3 +101,19 @@ def test_lead_is_validated() -> None:
         VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=SENSOR_WIRE_CYCLES - 1)
     with pytest.raises(ValueError, match="sensor_lead_cycles"):
         VirtualLockstepRig(DEFAULT_ELF, sensor_lead_cycles=PERIOD_CYCLES)
+
+
+def test_a_submitted_period_must_be_collected_before_anything_else() -> None:
+    with VirtualLockstepRig(DEFAULT_ELF) as rig:
+        rig.configure(RigConfig(controller="pid", controller_id=0))
+        _, frame = sensor_frame(1, SensorReadings(200, 0, 0))
+        rig.submit([frame])
+        with pytest.raises(RigError, match="already submitted"):
+            rig.submit([frame])
+        with pytest.raises(RigError, match="collect the submitted period first"):
+            rig.wait(0.0015)
+        io = rig.collect()
+        assert io.sensor_cycle is not None
+        with pytest.raises(RigError, match="no period submitted"):
+            rig.collect()
+        assert rig.period([]).sensor_cycle is None  # nothing sent, nothing stamped
