@@ -133,14 +133,22 @@ class VirtualLockstepRig(LockstepRig):
         return res, self._decode(res.tx)
 
     def _decode(self, tx: list[tuple[int, bytes]]) -> list[Received]:
+        """Frames ended by a delimiter in `tx`, each stamped with its delimiter's cycle
+        (bytes after the last delimiter wait for the next reply)."""
         out: list[Received] = []
+        if not tx:
+            return out
+        data = b"".join([b for _, b in tx])  # one byte per record
         part = self._partial
-        for cyc, b in tx:
-            part += b
-            if b == b"\x00":
-                for m in self._dec.feed(part):
-                    out.append(Received(m, cyc / F_CPU_HZ, cyc))
-                part.clear()
+        start = 0
+        while (end := data.find(0, start)) >= 0:
+            part += data[start : end + 1]
+            cyc = tx[end][0]
+            for m in self._dec.feed(part):
+                out.append(Received(m, cyc / F_CPU_HZ, cyc))
+            part.clear()
+            start = end + 1
+        part += data[start:]
         return out
 
     # -- Rig ------------------------------------------------------------------------
