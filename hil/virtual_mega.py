@@ -229,19 +229,6 @@ class LockstepMega:
             raise FileNotFoundError(f"firmware: no such file {fw}")
         return cls(_Process([harness_path(), "--lockstep", *extra_args, fw], False), timeout)
 
-    @classmethod
-    def replay(cls, firmware: str | os.PathLike[str], requests: bytes) -> tuple[bytes, float]:
-        """Feed a recorded request stream to a fresh harness in one go (no host in the
-        loop): its reply stream and the harness's own wall time, for benchmarks."""
-        t0 = time.perf_counter()
-        out = subprocess.run(
-            [harness_path(), "--lockstep", str(firmware)], input=requests, capture_output=True
-        )
-        wall = time.perf_counter() - t0
-        if out.returncode != 0:
-            raise HarnessError(f"replay: exit code {out.returncode}: {out.stderr.decode()}")
-        return out.stdout, wall
-
     @property
     def pid(self) -> int:
         return self._p.proc.pid
