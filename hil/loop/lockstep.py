@@ -9,13 +9,21 @@ Per tick k (plant time t_k = k·dt, one control period):
    k+1; tick 0 runs at duty 0);
 4. append the trace row.
 
+Steps 2 and 3 overlap: the plant's tick k needs only the duty held from tick k-1, so it
+is integrated while the rig runs period k (`LockstepRig.submit`, then `collect`), and
+period k+1 is sent as soon as period k's reply is in, before tick k's frames are
+processed — the virtual Mega's harness, a process of its own, runs while the host
+works. The plant, injector and reference calls keep their one-tick-at-a-time order,
+so traces are the same bit for bit (docs/hil_loop.md).
+
 Timing is exact in simulated time: round trip = stop bit of the ACTUATOR echoing this
 tick's seq − start of this tick's SENSOR; compute cycles come from that ACTUATOR;
 a deadline miss is a tick whose sample no ACTUATOR answered within the tick. Host
 lateness is NaN (there is no wall clock to be late against).
 
 A rig failure (dead or hung harness, crashed CPU, firmware reset) ends the loop with
-`error` set and the ticks so far kept.
+`error` set and the ticks so far kept (the plant has then been integrated over the
+failed tick too; its row is not written).
 """
 
 from __future__ import annotations
@@ -158,9 +166,9 @@ def run_lockstep(
             # The plant's tick k runs on the duty held from tick k-1 (the ZOH rule), so
             # it is integrated while the rig runs period k; tick k+1's period starts as
             # soon as period k is in, and the rig runs it while tick k's answers are
-            # processed. Same calls in the same order as one tick at a time: a firmware
-            # reset or NAK in period k, the fall, the end and a progress report (which
-            # may stop the rig) all come before tick k+1's sample is taken.
+            # processed. Whatever can end the run comes before tick k+1's sample is
+            # taken: a firmware reset or NAK in period k, the fall, the last tick, and a
+            # progress report (its callback may stop the rig).
             duty_lean, duty_drive = hold.lean, hold.drive
             end = hold.apply(plant)
             io = rig.collect()
