@@ -6,12 +6,13 @@ from __future__ import annotations
 import math
 import os
 import signal
+import types
 
 import numpy as np
 import pytest
 
 from hil.backends import DEFAULT_ELF
-from hil.backends.base import RigConfig
+from hil.backends.base import LockstepRig, RigConfig
 from hil.backends.virtual_lockstep import VirtualLockstepRig
 from hil.loop.common import FaultInjection, Injector
 from hil.loop.lockstep import LoopResult, run_lockstep
@@ -32,6 +33,45 @@ def _run(ticks: int, seed: int = 1, **kw: object) -> tuple[LoopResult, VirtualLo
         return run_lockstep(rig, plant, ticks, **kw), rig  # type: ignore[arg-type]
     finally:
         rig.close()
+
+
+def _run_one_at_a_time(ticks: int, seed: int = 1, **kw: object) -> LoopResult:
+    """`_run` with each period run to completion before the host goes on (the rig's
+    submit/collect replaced by `LockstepRig`'s one-call default)."""
+    rig = VirtualLockstepRig(DEFAULT_ELF)
+    rig.submit = types.MethodType(LockstepRig.submit, rig)  # type: ignore[method-assign]
+    rig.collect = types.MethodType(LockstepRig.collect, rig)  # type: ignore[method-assign]
+    rig.open()
+    try:
+        rig.configure(PID)
+        plant = Plant(sensors="rig-like", seed=seed)
+        plant.reset(theta0=math.radians(1.5))
+        return run_lockstep(rig, plant, ticks, **kw)  # type: ignore[arg-type]
+    finally:
+        rig.close()
+
+
+def test_overlapped_run_equals_one_period_at_a_time() -> None:
+    # Dropped and corrupted frames, a progress callback and a fall: every path where
+    # the loop decides whether to send the next period early.
+    kw = {
+        "injection": FaultInjection(corrupt_rate=0.05, drop_rate=0.05, seed=5),
+        "progress": lambda done, total: None,
+        "progress_every": 7,
+    }
+    a, _ = _run(300, seed=2, **kw)
+    b = _run_one_at_a_time(300, seed=2, **kw)
+    assert a.error is None and b.error is None
+    assert a.builder.build().digest() == b.builder.build().digest()
+    assert a.meta == b.meta
+    # A run that ends in a fall (the sensor stream stops, the firmware cuts the
+    # motors, the robot lies down) stops at the same tick either way.
+    kw_fall = {"injection": FaultInjection(stop_from=10)}
+    c, _ = _run(1500, **kw_fall)
+    d = _run_one_at_a_time(1500, **kw_fall)
+    assert c.meta["stopped"] == d.meta["stopped"] == "fallen"
+    assert len(c.builder) == len(d.builder) < 1500
+    assert c.builder.build().digest() == d.builder.build().digest()
 
 
 def test_same_seed_same_trace_different_seed_differs() -> None:
