@@ -74,6 +74,16 @@ static volatile float sink; /* keeps the result alive */
 extern volatile uint16_t rb_prof[8];
 #endif
 
+/* Adaptation slot of a pending mask: q m v r, n (none), and for amortise 3 the first
+ * halves v r (gradients) and the second halves V R (the update) of the split slots. */
+#define RB_SLOTS 7
+static const char slot_name[RB_SLOTS] = {'q', 'm', 'v', 'r', 'n', 'V', 'R'};
+static uint8_t rb_slot(uint8_t pend)
+{
+    if (pend & 0x20u) return pend & 4u ? 5 : 6;
+    return (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+}
+
 static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value,
                 int8_t set_index2, float set_value2)
 {
@@ -83,7 +93,7 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
     lcg = 12345u;
 #ifdef RB_PROFILE
     /* per adaptation slot (the pending mask's lowest bit: q, m, v, r) */
-    uint16_t pmax[5][7] = {{0}};
+    uint16_t pmax[RB_SLOTS][7] = {{0}};
 #endif
     for (uint16_t n = 0; n < STEPS; ++n) {
         ctl_meas_t m;
@@ -97,8 +107,7 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
         float tau = ctl_step(&ctl, &m);
         uint16_t t1 = TCNT1;
 #ifdef RB_PROFILE
-        uint8_t pend = ctl.u.ribtc.pending;
-        uint8_t slot = (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+        uint8_t slot = rb_slot(ctl.u.ribtc.pending);
 #endif
         ctl_adapt(&ctl);
         uint16_t t2 = TCNT1;
@@ -131,11 +140,11 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
 #ifdef RB_PROFILE
     /* "<run>_phase<i>" over all slots, "<run>_<slot>_phase<i>" per slot (q m v r,
      * "none" when the mask had no bit) */
-    static const char slot_name[5] = {'q', 'm', 'v', 'r', 'n'};
     if (id == CTL_RIBTC)
         for (uint8_t i = 0; i < 7; ++i) {
             uint16_t all = 0;
-            for (uint8_t s = 0; s < 5; ++s) {
+            for (uint8_t s = 0; s < RB_SLOTS; ++s) {
+                if (s >= 5 && ctl.u.ribtc.amortise != 3u) continue;
                 if (pmax[s][i] > all) all = pmax[s][i];
                 put_s(name);
                 put_c('_');
@@ -232,9 +241,9 @@ static int32_t rb_rnd_in(int32_t lo, int32_t hi)
 static uint16_t check_rb_adapt_asm(void)
 {
     uint16_t bad = 0;
-    /* 1. the bench's sequence: default, simulation set, every period, 3-slot */
-    static const int8_t cfg[4][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}};
-    for (uint8_t c = 0; c < 4; ++c) {
+    /* 1. the bench's sequence: default, simulation set, every period, 3-slot, 6-slot */
+    static const int8_t cfg[5][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}, {10, 3}};
+    for (uint8_t c = 0; c < 5; ++c) {
         ctl_init(&rb_chk_a, CTL_RIBTC);
         if (cfg[c][0] >= 0) ctl_set_param(&rb_chk_a, (uint8_t)cfg[c][0], (float)cfg[c][1]);
         lcg = 12345u;
@@ -248,7 +257,7 @@ static uint16_t check_rb_adapt_asm(void)
     /* 2. random states: parameters anywhere in their ranges (w = 1/v as the state
      * keeps it), any forward-pass leftovers, any mask, e2 and learning rates over
      * decades (every shift kind, the coarse clamp, the clamps of the ranges) */
-    for (uint16_t t = 0; t < 1500u; ++t) {
+    for (uint16_t t = 0; t < 1600u; ++t) {
         ctl_init(&rb_chk_a, CTL_RIBTC);
         ctl_ribtc_t *p = &rb_chk_a.u.ribtc;
         p->amortise = (uint8_t)(rb_rnd() % 3u);
@@ -283,6 +292,23 @@ static uint16_t check_rb_adapt_asm(void)
         p->c_e2 = (float)e * (float)(1ul << (rb_rnd() % 12u)) * (1.0f / 65536.0f);
         p->c_yp = (int16_t)((int16_t)rb_rnd() >> (rb_rnd() % 12u));
         p->pending = (uint8_t)(1u + rb_rnd() % 15u);
+        if (t >= 1000u) {
+            /* amortise 3: a split slot's first or second half, with any stored first
+             * half (rate of every shift kind, |M| < 2^13 unshifted as rb_rate makes it) */
+            static const uint8_t half[4] = {0x14, 0x24, 0x18, 0x28};
+            static const int8_t shk[5] = {24, 16, 8, 0, -2};
+            p->amortise = 3;
+            p->pending = half[rb_rnd() & 3u];
+            p->s_ok = (uint8_t)((rb_rnd() % 3u) << 2);
+            for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j)
+                p->s_g[j] = (int16_t)((int16_t)rb_rnd() >> sh);
+            p->s_rsh = shk[rb_rnd() % 5u];
+            p->s_rm = (int16_t)rb_rnd();
+            if (p->s_rsh == 0) p->s_rm = (int16_t)(p->s_rm >> 3);
+            p->s_n = ((uint32_t)rb_rnd() << 16 | rb_rnd()) >> (rb_rnd() % 24u);
+            p->s_e2 = p->c_e2;
+            p->s_yp = p->c_yp;
+        }
         bad += rb_chk_pair();
     }
     return bad;
@@ -295,10 +321,10 @@ static uint16_t check_rb_adapt_asm(void)
  * (q m v r) so the worst case of each slot is visible without the profile build. */
 #include "replay_balance.h"
 
-static void run_replay(void)
+static void run_replay(const char *name, float amortise)
 {
-    static const char slot_name[5] = {'q', 'm', 'v', 'r', 'n'};
     ctl_init(&ctl, CTL_RIBTC);
+    ctl_set_param(&ctl, 10, amortise);
     for (uint16_t n = 0; n < RB_REPLAY_N; ++n) {
         ctl_meas_t m;
         m.theta = (float)(int16_t)pgm_read_word(&rb_replay[n][0]) * (1.0f / 524288.0f);
@@ -311,14 +337,21 @@ static void run_replay(void)
         ctl_adapt(&ctl);
         uint16_t t2 = TCNT1;
         sink = tau;
-        uint8_t slot = (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
-        put_s("ribtc_replay ");
+        uint8_t slot = rb_slot(pend);
+        put_s(name);
+        put_c(' ');
         put_u((uint16_t)(t2 - t0));
-        put_s("\rribtc_replay_out ");
+        put_c('\r');
+        put_s(name);
+        put_s("_out ");
         put_u((uint16_t)(t1 - t0));
-        put_s("\rribtc_replay_adapt ");
+        put_c('\r');
+        put_s(name);
+        put_s("_adapt ");
         put_u((uint16_t)(t2 - t1));
-        put_s("\rribtc_replay_adapt_");
+        put_c('\r');
+        put_s(name);
+        put_s("_adapt_");
         put_c(slot_name[slot]);
         put_c(' ');
         put_u((uint16_t)(t2 - t1));
@@ -395,7 +428,10 @@ int main(void)
     run("ribtc_3slot", CTL_RIBTC, 10, 1.0f, -1, 0);
     run("ribtc_sim_3slot", CTL_RIBTC, 8, 0.0f, 10, 1.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
-    run_replay();
+    run("ribtc_6slot", CTL_RIBTC, 10, 3.0f, -1, 0);
+    run("ribtc_sim_6slot", CTL_RIBTC, 8, 0.0f, 10, 3.0f);
+    run_replay("ribtc_replay", 2.0f);
+    run_replay("ribtc_6slot_replay", 3.0f);
     put_s("end\r");
     cli();
     sleep_cpu(); /* simavr ends the run on sleep with interrupts off */

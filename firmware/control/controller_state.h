@@ -61,7 +61,8 @@ typedef struct {
     int16_t y_prev;                    /* y(N-1), Q7.8 N·m */
     uint8_t set;                       /* initial-value set: 0 simulation, 1 experimental */
     uint8_t adapt;                     /* bit mask of enabled laws: 1 q, 2 m, 4 v, 8 r */
-    uint8_t amortise;                  /* 0 every period; 1 q + one of m/v/r (3·dt); 2 one of q/m/v/r (4·dt) */
+    uint8_t amortise;                  /* 0 every period; 1 q + one of m/v/r (3·dt); 2 one of q/m/v/r (4·dt);
+                                          3 six slots q, m, v, v', r, r' (6·dt; v, r split over two periods) */
     uint8_t phase;                     /* slot of the next step (amortise) */
     float k1, delta, kr;               /* kr = (δ²+1)/(2δ²) cached */
     float mu[4], eps;                  /* μ_q, μ_m, μ_v, μ_r; ε of η_s = μ_s/(ε+‖Q_s‖²) */
@@ -75,7 +76,16 @@ typedef struct {
     int16_t c_a[CTL_RB_NF];              /* b·ψ, Q5.10 */
     float c_e2;                          /* e2, rad/s */
     int16_t c_yp;                        /* y(N-1) the step used, Q4.11 */
-    uint8_t pending;                     /* adapt mask still to apply (0: none) */
+    uint8_t pending;                     /* adapt mask still to apply (0: none); amortise 3 adds
+                                            0x10 (first half of a split slot) or 0x20 (second half) */
+    /* amortise 3: what the first half of a split slot (v, r) leaves for the second */
+    int16_t s_g[CTL_RB_NI * CTL_RB_NF];  /* the slot's gradient (∂y/∂v or h), Q6.9 */
+    uint32_t s_n;                        /* r: ‖h‖², Q.10 */
+    float s_e2;                          /* r: e2 of the gradient's period */
+    int16_t s_yp;                        /* r: y(N-1) of the gradient's period, Q4.11 */
+    int16_t s_rm;                        /* v: the learning rate's mantissa (rb_rate_t) */
+    int8_t s_rsh;                        /*    and shift */
+    uint8_t s_ok;                        /* 0x04 / 0x08: a v / r first half is stored */
 } ctl_ribtc_t;
 
 struct ctl {

@@ -160,9 +160,10 @@ int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
         p->adapt = (uint8_t)v;
         return 0;
     case 10:
-        if (!(v == 0.0f || v == 1.0f || v == 2.0f)) return -2;
+        if (!(v == 0.0f || v == 1.0f || v == 2.0f || v == 3.0f)) return -2;
         p->amortise = (uint8_t)v;
         p->phase = 0; /* the slot counts differ between the modes */
+        p->s_ok = 0;  /* a stored first half belongs to the old schedule */
         return 0;
     default:
         return -1;
@@ -402,6 +403,7 @@ _Static_assert(CTL_DT_S * 33554432.0f >= 32768.0f && CTL_DT_S * 33554432.0f < 65
  * with dt); amortise 2, q, m, v, r each every 4th period with 4·dt. */
 static const fx_pf_t rb_slots_pf = {49152u, -14};  /* 3 = 49152·2^-14 */
 static const fx_pf_t rb_slots4_pf = {32768u, -13}; /* 4 = 32768·2^-13 */
+static const fx_pf_t rb_slots6_pf = {49152u, -13}; /* 6 = 49152·2^-13 (amortise 3) */
 
 /* g = num/(ε + n·2^nsh), all magnitudes */
 static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
@@ -425,8 +427,8 @@ static __attribute__((noinline)) uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_gra
     return n;
 }
 
-/* ∂y/∂v = 2bψ·d²/v (Q6.9) into G->gv; returns ‖·‖² in Q.10. */
-static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
+/* ∂y/∂v = 2bψ·d²/v (Q6.9) into gv; returns ‖·‖² in Q.10. */
+static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, int16_t *gv)
 {
     const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
@@ -434,19 +436,20 @@ static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_gra
         int16_t dd = p->c_d[j];
         int16_t pp = fx_mulsh(p->c_a[j & (NF - 1)], dd, 11);
         int16_t g = fx_mulsh(fx_mulsh(pp, dd, 12), w[j], 10);
-        G->gv[j] = g;
+        gv[j] = g;
         n += (uint32_t)fx_mul(g, g) >> 8;
     }
     return n;
 }
 
-/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs G->gm) into G->gh; returns ‖h‖² in Q.10. */
-static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_grad_t *G)
+/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, from G->gm) into gh_out; returns ‖h‖² in Q.10. */
+static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, const rb_grad_t *G,
+                                                    int16_t *gh_out)
 {
     uint32_t n = 0;
     for (uint8_t i = 0; i < NI; ++i) {
         const int16_t *gm = G->gm + i * NF;
-        int16_t *gh = G->gh + i * NF;
+        int16_t *gh = gh_out + i * NF;
         for (uint8_t k = 0; k < NF; ++k) {
             int16_t g = fx_sub_sat16(fx_mulhi(p->c_b[k], fx_hi16(p->q[k][1 + i])), gm[k]);
             gh[k] = g;
@@ -523,7 +526,16 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
     p->y_prev = fx_shr_sat(y, 9); /* Q4.11: the recurrent input saturates at ±16 N·m */
 
     uint8_t mask = p->adapt;
-    if (p->amortise) {
+    if (p->amortise == 3u) {
+        /* 3: q, m, v, v', r, r', each law with 6·dt; v and r split over two periods
+         * (first half 0x10: gradients, for v also the rate; second half 0x20: the rest,
+         * from what the first half stored in s_*). docs/controllers.md, "Amortise". */
+        static const uint8_t slot6[6] = {0x01, 0x02, 0x14, 0x24, 0x18, 0x28};
+        const uint8_t sl = slot6[p->phase];
+        mask &= sl;
+        if (mask) mask |= (uint8_t)(sl & 0x30u);
+        p->phase = (uint8_t)(p->phase + 1u == 6u ? 0u : p->phase + 1u);
+    } else if (p->amortise) {
         /* 1: q every period; m, v, r round-robin, one per period, each with 3·dt.
          * 2: q, m, v, r round-robin, each with 4·dt. The same adaptive ODEs sampled at
          * 1/slots the rate (docs/controllers.md, "Amortise"). */
@@ -585,6 +597,93 @@ rb_apply_v_k(uint8_t hw, int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t 
     rb_apply_v(v, w, grad, g, lo);
 }
 
+/* r's learning rate: Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and
+ * Δr = dt·η_r·e2·y(N-1)·h; yp ≠ 0. */
+static inline __attribute__((always_inline)) rb_rate_t
+rb_rate_r(const ctl_ribtc_t *p, fx_pf_t dte2, fx_pf_t eps, uint32_t nh, int16_t yp, uint8_t neg)
+{
+    uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
+    fx_pf_t py = fx_pf_from_u32(ay);
+    py.e = (int16_t)(py.e - 11); /* Q4.11 */
+    fx_pf_t nr = fx_pf_from_u32(nh);
+    nr.e = (int16_t)(nr.e - 10);
+    fx_pf_t den = fx_pf_add(eps, fx_pf_mul(nr, fx_pf_mul(py, py)));
+    fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
+    fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
+    return rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
+}
+
+/* amortise 3, a split slot (v or r; pend has 0x10 or 0x20). First half: this period's
+ * gradient into s_g (v: and its learning rate, r: ‖h‖², e2, y(N-1)); second half, the
+ * next period: the rest of the law from the stored values, exactly as the unsplit slot
+ * would have computed it in the first period (the parameters have not moved since:
+ * only this slot touches v resp. r, and a network set or reset clears s_ok). */
+static inline __attribute__((always_inline)) void rb_adapt_split(ctl_ribtc_t *p, uint8_t pend,
+                                                                 const uint8_t hw)
+{
+    RB_GRAD;
+    RB_MARK(4);
+    const uint8_t isv = (pend & 0x04u) != 0;
+    if (pend & 0x10u) {
+        const float e2 = p->c_e2;
+        uint32_t n;
+        if (isv) {
+#if RB_ASM
+            if (hw) n = rb_grad_v_avr(p->c_a, p->c_d, &p->w[0][0], p->s_g);
+            else
+#endif
+                n = rb_grad_v(p, p->s_g);
+        } else {
+#if RB_ASM
+            if (hw) (void)rb_grad_m_avr(p->c_a, p->c_d, &p->w[0][0], G->gm);
+            else
+#endif
+                (void)rb_grad_m(p, G);
+            n = rb_grad_h(p, G, p->s_g);
+        }
+        RB_MARK(5);
+        if (isv) {
+            const fx_pf_t eps = fx_pf_from_float(p->eps);
+            fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
+            dte2 = fx_pf_mul(dte2, rb_slots6_pf);
+            fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, n, -10);
+            rb_rate_t gr = rb_rate(g, e2 < 0.0f, 20, 1);
+            p->s_rm = gr.m;
+            p->s_rsh = gr.sh;
+        } else {
+            p->s_n = n;
+            p->s_e2 = e2;
+            p->s_yp = p->c_yp;
+        }
+        p->s_ok = (uint8_t)(pend & 0x0Cu);
+        RB_MARK(6);
+        RB_MARK(7);
+        return;
+    }
+    /* second half */
+    const uint8_t ok = p->s_ok;
+    p->s_ok = 0;
+    RB_MARK(5);
+    if (!(ok & pend & 0x0Cu)) return; /* nothing stored (set or reset in between) */
+    if (isv) {
+        rb_rate_t gr = {p->s_rm, p->s_rsh};
+        RB_MARK(6);
+        if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], p->s_g, gr, rb_v_lo(p));
+    } else {
+        const int16_t yp = p->s_yp;
+        if (yp != 0) {
+            const float e2 = p->s_e2;
+            const fx_pf_t eps = fx_pf_from_float(p->eps);
+            fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
+            dte2 = fx_pf_mul(dte2, rb_slots6_pf);
+            rb_rate_t gr = rb_rate_r(p, dte2, eps, p->s_n, yp, e2 < 0.0f);
+            RB_MARK(6);
+            if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], p->s_g, NI * NF, 1, gr, R_HI);
+        }
+    }
+    RB_MARK(7);
+}
+
 /* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left.
  * hw: the AVR kernels (a constant after inlining). */
 static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, const uint8_t hw)
@@ -592,6 +691,10 @@ static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, 
     const uint8_t mask = p->pending;
     if (mask == 0) return;
     p->pending = 0;
+    if (mask & 0x30u) {
+        rb_adapt_split(p, mask, hw);
+        return;
+    }
     RB_GRAD;
     RB_MARK(4);
     const float e2 = p->c_e2;
@@ -608,15 +711,17 @@ static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, 
 #endif
     {
         if (mask & 0x0Au) nm = rb_grad_m(p, G);
-        if (mask & 0x04u) nv = rb_grad_v(p, G);
+        if (mask & 0x04u) nv = rb_grad_v(p, G->gv);
     }
-    if (mask & 0x08u) nh = rb_grad_h(p, G);
+    if (mask & 0x08u) nh = rb_grad_h(p, G, G->gh);
     RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;
     const fx_pf_t eps = fx_pf_from_float(p->eps);
     fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
     if (p->amortise == 2u) {
         dte2 = fx_pf_mul(dte2, rb_slots4_pf);
+    } else if (p->amortise == 3u) {
+        dte2 = fx_pf_mul(dte2, rb_slots6_pf);
     }
     if (mask & 1u) {
         uint32_t nq = 0;
@@ -647,16 +752,7 @@ static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, 
         if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
     }
     if ((mask & 8u) && yp != 0) {
-        /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
-        uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
-        fx_pf_t py = fx_pf_from_u32(ay);
-        py.e = (int16_t)(py.e - 11); /* Q4.11 */
-        fx_pf_t nr = fx_pf_from_u32(nh);
-        nr.e = (int16_t)(nr.e - 10);
-        fx_pf_t den = fx_pf_add(eps, fx_pf_mul(nr, fx_pf_mul(py, py)));
-        fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
-        fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
-        rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
+        rb_rate_t gr = rb_rate_r(p, dte2, eps, nh, yp, neg);
         if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
     }
     RB_MARK(7);
@@ -700,4 +796,5 @@ void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, con
         }
     p->y_prev = fx_from_float(y_prev, 2048.0f);
     p->pending = 0; /* a pending step was computed for the old network */
+    p->s_ok = 0;    /* and so was a stored first half */
 }

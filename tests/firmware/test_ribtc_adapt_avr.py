@@ -3,7 +3,8 @@
 The firmware bench (firmware/bench/cycles.c, check_rb_adapt_asm) runs ribtc_adapt (asm
 update loops and gradients) and ribtc_adapt_c (the C definition, which the host build
 and the golden replay use) from the same state, over the bench's input sequence in
-four configurations and over 1 500 seeded random networks, and prints how many
+five configurations (amortise 3 included) and over 1 600 seeded random networks (the
+last 600 on the split slots' halves of amortise 3), and prints how many
 resulting states differ in any byte. Zero is what keeps the AVR bit-identical to the
 host implementation.
 """

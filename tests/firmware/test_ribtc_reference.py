@@ -184,3 +184,63 @@ def test_four_slot_round_robin_moves_one_vector_per_period(lib: ctypes.CDLL) -> 
         _assert_step_close(slot, before, after, step(long, theta, theta_dot).params)
         for other in {"q", "m", "v", "r"} - {slot}:
             assert np.array_equal(getattr(after, other), getattr(before, other)), (slot, other)
+
+
+SIX_SLOT_MEAS = [
+    (0.02, 0.1),
+    (-0.015, 0.2),
+    (0.01, -0.3),
+    (0.012, 0.25),
+    (-0.02, 0.15),
+    (0.005, -0.2),
+]
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_six_slot_split_slots_update_from_their_gradient_period(
+    lib: ctypes.CDLL, seed: int
+) -> None:
+    """amortise 3: q, m, v, v', r, r', each law with 6·dt. v and r are split: the first
+    period computes the gradient (and moves nothing), the next applies the step the
+    reference takes from the first period's network and measurement."""
+    buf = _controller(lib, _perturbed(seed), adapt=15, amortise=3)
+    moves = ["q", "m", None, "v", None, "r"]  # the vector each period's adaptation moves
+    grad_period: RibtcParams | None = None
+    grad_meas = (0.0, 0.0)
+    for moved, (theta, theta_dot) in zip(moves, SIX_SLOT_MEAS, strict=True):
+        before = _get(lib, buf)
+        lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        lib.ctl_adapt(buf)
+        after = _get(lib, buf)
+        if moved is None:  # a first half: remember where the gradient was taken
+            grad_period, grad_meas = before, (theta, theta_dot)
+        else:
+            split = moved in ("v", "r")
+            src = grad_period if split else before
+            src_meas = grad_meas if split else (theta, theta_dot)
+            assert src is not None
+            long = replace(src, dt=6 * src.dt)
+            _assert_step_close(moved, src, after, step(long, *src_meas).params)
+        for other in {"q", "m", "v", "r"} - {moved}:
+            assert np.array_equal(getattr(after, other), getattr(before, other)), (moved, other)
+
+
+def test_six_slot_second_half_is_dropped_after_a_network_set(lib: ctypes.CDLL) -> None:
+    """A network set between the halves of a split slot: the stored gradient belongs
+    to the old network, so the second half moves nothing; the schedule goes on."""
+    buf = _controller(lib, _perturbed(6), adapt=15, amortise=3)
+    for theta, theta_dot in SIX_SLOT_MEAS[:3]:  # q, m, then v's first half
+        lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        lib.ctl_adapt(buf)
+    net = _get(lib, buf)
+    lib.ctl_ribtc_set(buf, _arr(net.q), _arr(net.m), _arr(net.v), _arr(net.r), net.y_prev)
+    before = _get(lib, buf)
+    lib.ctl_step(buf, ctypes.byref(Meas(*SIX_SLOT_MEAS[3], 0.0)))
+    lib.ctl_adapt(buf)  # v's second half: nothing stored any more
+    after = _get(lib, buf)
+    for name in ("q", "m", "v", "r"):
+        assert np.array_equal(getattr(after, name), getattr(before, name)), name
+    for theta, theta_dot in SIX_SLOT_MEAS[4:]:  # r, r': the next split slot runs
+        lib.ctl_step(buf, ctypes.byref(Meas(theta, theta_dot, 0.0)))
+        lib.ctl_adapt(buf)
+    assert not np.array_equal(_get(lib, buf).r, after.r)
