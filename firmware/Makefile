@@ -46,9 +46,12 @@ $(BUILD)/avr/%.o: %.c $(wildcard */*.h)
 	@mkdir -p $(dir $@)
 	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
 
-$(BUILD)/avr/%_S.o: %.S
+# An assembly file's stack frames come from a hand-written <name>.su next to it (gcc's
+# -fstack-usage format; the assembler has no such output): the stack estimate reads it.
+$(BUILD)/avr/%_S.o: %.S $(wildcard control/*.su)
 	@mkdir -p $(dir $@)
 	$(AVR_CC) -mmcu=$(MCU) -c $< -o $@
+	@if [ -f $*.su ]; then cp $*.su $(BUILD)/avr/$*_S.su; fi
 
 $(BUILD)/bicycle_fw.elf: $(AVR_OBJ)
 	$(AVR_CC) $(AVR_OBJ) $(AVR_LDFLAGS) -o $@

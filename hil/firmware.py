@@ -186,6 +186,7 @@ def _stack_usage(objdir: Path) -> dict[str, int]:
     return frames
 
 
+_CLONE_NO = re.compile(r"\.\d+$")
 _FUNC = re.compile(r"^[0-9a-f]+ <([^>]+)>:$")
 _CALL = re.compile(r"\t(?:call|rcall|jmp|rjmp)\t.*<([^>+]+)>")
 _ICALL = re.compile(r"\t(?:e?icall|e?ijmp)\b")
@@ -219,7 +220,8 @@ def _deepest(
     if fn in stack:
         raise FirmwareError(f"stack estimate: recursion through {fn}")
     stack.add(fn)
-    own = frames.get(fn, UNKNOWN_CALLEE_BYTES)
+    # gcc's .su names a clone "f.constprop" where the symbol is "f.constprop.2"
+    own = frames.get(fn, frames.get(_CLONE_NO.sub("", fn), UNKNOWN_CALLEE_BYTES))
     best: tuple[int, tuple[str, ...]] = (0, ())
     for callee in graph.get(fn, ()):
         d = _deepest(callee, graph, frames, memo, stack)

@@ -11,6 +11,7 @@ host implementation.
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -31,3 +32,47 @@ def test_ribtc_adaptation_asm_matches_c_path_on_avr() -> None:
     hits = [line for line in lines if line.startswith("O:rb_adapt_mismatch ")]
     assert hits, f"bench printed no adaptation check line (rc {out.returncode})"
     assert int(hits[0].split()[1]) == 0
+
+
+FW = ROOT / "firmware"
+ASM_SU = FW / "control" / "ribtc_avr.su"
+IMAGE = FW / "build" / "bicycle_fw.elf"
+
+
+@pytest.mark.skipif(shutil.which("avr-objdump") is None, reason="avr binutils not installed")
+def test_asm_stack_frames_in_the_estimate_are_the_pushes_plus_return_address() -> None:
+    """The RAM estimate (hil.firmware.memory_report) takes the asm kernels' frames from
+    control/ribtc_avr.su: every function of ribtc_avr.S has an entry, each entry is its
+    pushes in the image plus the 3-byte return address, and the estimator reads it."""
+    from hil.firmware import _stack_usage
+
+    subprocess.run(["make", "-s", "-C", str(FW), "avr"], check=True, capture_output=True)
+    entries: dict[str, int] = {}
+    for line in ASM_SU.read_text().splitlines():
+        fields = line.split("\t")
+        if len(fields) >= 2 and fields[1].isdigit():
+            entries[fields[0].rsplit(":", 1)[-1]] = int(fields[1])
+    nm = subprocess.run(
+        ["avr-nm", str(FW / "build" / "avr" / "control" / "ribtc_avr_S.o")],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    defined = {f[2] for f in (ln.split() for ln in nm.splitlines()) if len(f) == 3 and f[1] in "Tt"}
+    assert defined and defined == entries.keys()
+    dis = subprocess.run(
+        ["avr-objdump", "-d", str(IMAGE)], capture_output=True, text=True, check=True
+    ).stdout
+    pushes: dict[str, int] = {}
+    current = None
+    for line in dis.splitlines():
+        m = re.match(r"^[0-9a-f]+ <([^>]+)>:$", line)
+        if m:
+            current = m.group(1)
+            pushes[current] = 0
+        elif current is not None and re.search(r"\tpush\t", line):
+            pushes[current] += 1
+    for name, frame in entries.items():
+        assert frame == pushes[name] + 3, (name, frame, pushes[name])
+    seen = _stack_usage(FW / "build" / "avr")
+    assert all(seen.get(name) == frame for name, frame in entries.items())
