@@ -241,8 +241,9 @@ static int32_t rb_rnd_in(int32_t lo, int32_t hi)
 static uint16_t check_rb_adapt_asm(void)
 {
     uint16_t bad = 0;
-    /* 1. the bench's sequence: default, simulation set, every period, 3-slot, 6-slot */
-    static const int8_t cfg[5][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}, {10, 3}};
+    /* 1. the bench's sequence: default (6-slot), simulation set, every period, 3-slot,
+     * 4-slot */
+    static const int8_t cfg[5][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}, {10, 2}};
     for (uint8_t c = 0; c < 5; ++c) {
         ctl_init(&rb_chk_a, CTL_RIBTC);
         if (cfg[c][0] >= 0) ctl_set_param(&rb_chk_a, (uint8_t)cfg[c][0], (float)cfg[c][1]);
@@ -420,7 +421,7 @@ int main(void)
     run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
     run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);
     run("elman", CTL_ELMAN, -1, 0, -1, 0);
-    /* defaults: experimental set, 4-slot amortised adaptation (docs/controllers.md) */
+    /* defaults: experimental set, 6-slot amortised adaptation (docs/controllers.md) */
     run("ribtc", CTL_RIBTC, -1, 0, -1, 0);
     run("ribtc_sim_set", CTL_RIBTC, 8, 0.0f, -1, 0);
     run("ribtc_every_period", CTL_RIBTC, 10, 0.0f, -1, 0);
@@ -428,10 +429,10 @@ int main(void)
     run("ribtc_3slot", CTL_RIBTC, 10, 1.0f, -1, 0);
     run("ribtc_sim_3slot", CTL_RIBTC, 8, 0.0f, 10, 1.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
-    run("ribtc_6slot", CTL_RIBTC, 10, 3.0f, -1, 0);
-    run("ribtc_sim_6slot", CTL_RIBTC, 8, 0.0f, 10, 3.0f);
-    run_replay("ribtc_replay", 2.0f);
-    run_replay("ribtc_6slot_replay", 3.0f);
+    run("ribtc_4slot", CTL_RIBTC, 10, 2.0f, -1, 0);
+    run("ribtc_sim_4slot", CTL_RIBTC, 8, 0.0f, 10, 2.0f);
+    run_replay("ribtc_replay", 3.0f);
+    run_replay("ribtc_4slot_replay", 2.0f);
     put_s("end\r");
     cli();
     sleep_cpu(); /* simavr ends the run on sleep with interrupts off */

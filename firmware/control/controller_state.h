@@ -62,7 +62,8 @@ typedef struct {
     uint8_t set;                       /* initial-value set: 0 simulation, 1 experimental */
     uint8_t adapt;                     /* bit mask of enabled laws: 1 q, 2 m, 4 v, 8 r */
     uint8_t amortise;                  /* 0 every period; 1 q + one of m/v/r (3·dt); 2 one of q/m/v/r (4·dt);
-                                          3 six slots q, m, v, v', r, r' (6·dt; v, r split over two periods) */
+                                          3 (default) six slots q, m, v, v', r, r' (6·dt; v, r split
+                                          over two periods) */
     uint8_t phase;                     /* slot of the next step (amortise) */
     float k1, delta, kr;               /* kr = (δ²+1)/(2δ²) cached */
     float mu[4], eps;                  /* μ_q, μ_m, μ_v, μ_r; ε of η_s = μ_s/(ε+‖Q_s‖²) */

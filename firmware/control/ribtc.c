@@ -117,7 +117,7 @@ void ribtc_defaults(ctl_ribtc_t *p)
     memset(p, 0, sizeof *p);
     p->set = 1;
     p->adapt = 0x0F;
-    p->amortise = 2; /* 4-slot round-robin (docs/controllers.md, "Amortise") */
+    p->amortise = 3; /* 6 slots, v and r split (docs/controllers.md, "Amortise") */
     p->mu[0] = 1000.0f; p->mu[1] = p->mu[2] = p->mu[3] = 100.0f;
     p->eps = 1.0f;
     p->v_floor = 0.02f;
