@@ -566,6 +566,7 @@ void rb_apply_v_avr(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8
                     int16_t lo);
 uint32_t rb_grad_m_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gm);
 uint32_t rb_grad_v_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gv);
+uint32_t rb_grad_h_avr(const int16_t *c_b, const int32_t *q, const int16_t *gm, int16_t *gh);
 #else
 #define RB_ASM 0
 #endif
@@ -582,6 +583,16 @@ rb_apply_k(uint8_t hw, int32_t *st, const int16_t *grad, uint8_t n, uint8_t stri
 #endif
     (void)hw;
     rb_apply(st, grad, n, stride, g, lim);
+}
+
+static inline __attribute__((always_inline)) uint32_t
+rb_grad_h_k(uint8_t hw, const ctl_ribtc_t *p, const rb_grad_t *G, int16_t *gh)
+{
+#if RB_ASM
+    if (hw) return rb_grad_h_avr(p->c_b, &p->q[0][0], G->gm, gh);
+#endif
+    (void)hw;
+    return rb_grad_h(p, G, gh);
 }
 
 static inline __attribute__((always_inline)) void
@@ -639,7 +650,7 @@ static inline __attribute__((always_inline)) void rb_adapt_split(ctl_ribtc_t *p,
             else
 #endif
                 (void)rb_grad_m(p, G);
-            n = rb_grad_h(p, G, p->s_g);
+            n = rb_grad_h_k(hw, p, G, p->s_g);
         }
         RB_MARK(5);
         if (isv) {
@@ -713,7 +724,7 @@ static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, 
         if (mask & 0x0Au) nm = rb_grad_m(p, G);
         if (mask & 0x04u) nv = rb_grad_v(p, G->gv);
     }
-    if (mask & 0x08u) nh = rb_grad_h(p, G, G->gh);
+    if (mask & 0x08u) nh = rb_grad_h_k(hw, p, G, G->gh);
     RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;
     const fx_pf_t eps = fx_pf_from_float(p->eps);

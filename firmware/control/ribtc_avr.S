@@ -642,3 +642,112 @@ rb_recip_update_core:
 
 GRAD_FN rb_grad_m_avr, 0
 GRAD_FN rb_grad_v_avr, 1
+
+/* ---------------------------------------------------------------------------------
+ * uint32_t rb_grad_h_avr(const int16_t *c_b, const int32_t *q, const int16_t *gm,
+ *                        int16_t *gh)          (rb_grad_h bit for bit)
+ *   gh[i·8 + k] = sat16(hi16(b_k · hi16(q[k][1 + i])) - gm[i·8 + k]); returns
+ *   Σ (g·g) >> 8. Field-major (k outer, i = 0, 1 inside, b loaded once).
+ * Registers: Z q[k] (12-byte rows: hi16(q[k][1]) at +6, hi16(q[k][2]) at +10), Y gm[k]
+ * (displacement 16 for i = 1), X c_b then the output (kept in r5:r4 and r7:r6), count
+ * r3, sum r11..r8, products r20..r23 and r12..r15, b r17:r16, zero r2.
+ */
+.macro GRAD_H_ELEM offq, offg
+    ldd   r18, Z+\offq
+    ldd   r19, Z+\offq+1                                 /* hi16(q) */
+    MULS16 r17, r16, r19, r18, r20, r21, r22, r23, r2   /* b·q, high word r23:r22 */
+    ldd   r18, Y+\offg
+    ldd   r19, Y+\offg+1                                 /* gm */
+    sub   r22, r18
+    sbc   r23, r19
+    brvc  .Lhok\@
+    sbrc  r23, 7              /* overflow: the wrapped sign is the opposite of the true one */
+    rjmp  .Lhmax\@
+    ldi   r22, 0x00
+    ldi   r23, 0x80
+    rjmp  .Lhok\@
+.Lhmax\@:
+    ldi   r22, 0xFF
+    ldi   r23, 0x7F
+.Lhok\@:
+    st    X+, r22
+    st    X+, r23
+    MULS16 r23, r22, r23, r22, r12, r13, r14, r15, r2   /* g·g ≥ 0 */
+    add   r8, r13
+    adc   r9, r14
+    adc   r10, r15
+    adc   r11, r2
+.endm
+
+    .section .text.rb_grad_h_avr,"ax",@progbits
+    .global rb_grad_h_avr
+    .type rb_grad_h_avr, @function
+rb_grad_h_avr:
+    push  r2
+    push  r3
+    push  r4
+    push  r5
+    push  r6
+    push  r7
+    push  r8
+    push  r9
+    push  r10
+    push  r11
+    push  r12
+    push  r13
+    push  r14
+    push  r15
+    push  r16
+    push  r17
+    push  r28
+    push  r29
+    clr   r2
+    movw  r4, r24
+    movw  r30, r22
+    movw  r28, r20
+    movw  r6, r18
+    clr   r8
+    clr   r9
+    movw  r10, r8
+    ldi   r16, 8
+    mov   r3, r16
+.Lhk:
+    movw  r26, r4
+    ld    r16, X+
+    ld    r17, X+
+    movw  r4, r26
+    movw  r26, r6
+    GRAD_H_ELEM 6, 0
+    adiw  r26, 14
+    GRAD_H_ELEM 10, 16
+    sbiw  r26, 16
+    movw  r6, r26
+    adiw  r28, 2
+    adiw  r30, 12
+    dec   r3
+    breq  .Lhend
+    rjmp  .Lhk
+.Lhend:
+    movw  r22, r8
+    movw  r24, r10
+    clr   r1
+    pop   r29
+    pop   r28
+    pop   r17
+    pop   r16
+    pop   r15
+    pop   r14
+    pop   r13
+    pop   r12
+    pop   r11
+    pop   r10
+    pop   r9
+    pop   r8
+    pop   r7
+    pop   r6
+    pop   r5
+    pop   r4
+    pop   r3
+    pop   r2
+    ret
+    .size rb_grad_h_avr, .-rb_grad_h_avr
