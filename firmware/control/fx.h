@@ -13,9 +13,11 @@
 #include <avr/pgmspace.h>
 #define FX_PROGMEM PROGMEM
 #define FX_READ_U16(p) pgm_read_word(p)
+#define FX_READ_U32(p) pgm_read_dword(p)
 #else
 #define FX_PROGMEM
 #define FX_READ_U16(p) (*(p))
+#define FX_READ_U32(p) (*(p))
 #endif
 
 extern const uint16_t fx_exp_frac[257]; /* 65535·exp(-i/256), flash on AVR */

@@ -46,11 +46,33 @@ volatile uint16_t rb_prof[8];
 #define DEG (0.017453292519943295f)
 
 /* Paper's initial values (section IV): simulation set in rad, experimental set in
- * degrees, converted here to SI so the network runs in one unit system. */
-static const float sim_m[NF] = {-0.21f, -0.15f, -0.09f, -0.03f, 0.03f, 0.09f, 0.15f, 0.21f};
-static const float sim_q0[NF] = {-10.0f, -7.5f, -5.0f, -2.5f, 2.5f, 5.0f, 7.5f, 10.0f};
-static const float exp_m_deg[NF] = {-3.0f, -2.0f, -1.0f, -0.5f, 0.5f, 1.0f, 2.0f, 3.0f};
-static const float exp_q0[NF] = {-1.5f, -1.125f, -0.75f, -0.375f, 0.375f, 0.75f, 1.125f, 1.5f};
+ * degrees, converted to SI so the network runs in one unit system. Stored as the
+ * fixed-point values themselves, folded by the compiler from the same float expressions
+ * (single precision, as at run time on the host), so a reset — ARM resets the law —
+ * is a table copy instead of ~40 soft-float multiplies and conversions (~10 k cycles,
+ * which overran the period ARM arrived in). In flash on the AVR. */
+#define RB_A(x) ((int32_t)((x) * A_ST))
+#define RB_Q(x) ((int32_t)((x) * Q_ST))
+#define RB_MDEG(x) RB_A((x) * DEG)
+static const int32_t rb_init_m[2][NF] FX_PROGMEM = {
+    {RB_A(-0.21f), RB_A(-0.15f), RB_A(-0.09f), RB_A(-0.03f), RB_A(0.03f), RB_A(0.09f),
+     RB_A(0.15f), RB_A(0.21f)},
+    {RB_MDEG(-3.0f), RB_MDEG(-2.0f), RB_MDEG(-1.0f), RB_MDEG(-0.5f), RB_MDEG(0.5f),
+     RB_MDEG(1.0f), RB_MDEG(2.0f), RB_MDEG(3.0f)},
+};
+static const int32_t rb_init_q0[2][NF] FX_PROGMEM = {
+    {RB_Q(-10.0f), RB_Q(-7.5f), RB_Q(-5.0f), RB_Q(-2.5f), RB_Q(2.5f), RB_Q(5.0f), RB_Q(7.5f),
+     RB_Q(10.0f)},
+    {RB_Q(-1.5f), RB_Q(-1.125f), RB_Q(-0.75f), RB_Q(-0.375f), RB_Q(0.375f), RB_Q(0.75f),
+     RB_Q(1.125f), RB_Q(1.5f)},
+};
+/* per set: v, r (the same for every field), q_k1 = q_k2 */
+static const int32_t rb_init_v[2] = {RB_A(0.5f), RB_A(1.9f * DEG)};
+static const int32_t rb_init_r[2] = {(int32_t)(0.005f * R_ST), (int32_t)((0.1f * DEG) * R_ST)};
+static const int32_t rb_init_q1[2] = {RB_Q(5.0f), RB_Q(0.15f / DEG)};
+#undef RB_MDEG
+#undef RB_Q
+#undef RB_A
 
 static int32_t clamp32(int32_t x, int32_t lo, int32_t hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
@@ -79,21 +101,18 @@ static void update_kr(ctl_ribtc_t *p)
 
 void ribtc_load_network(ctl_ribtc_t *p)
 {
+    const uint8_t set = p->set ? 1u : 0u;
+    const int32_t v = rb_init_v[set], r = rb_init_r[set], q1 = rb_init_q1[set];
+    const int16_t w = recip_w(v); /* one soft-float divide: v is the same for every field */
     for (uint8_t k = 0; k < NF; ++k) {
-        float m, v, r, q0, q1;
-        if (p->set == 0) {
-            m = sim_m[k]; v = 0.5f; r = 0.005f; q0 = sim_q0[k]; q1 = 5.0f;
-        } else {
-            m = exp_m_deg[k] * DEG; v = 1.9f * DEG; r = 0.1f * DEG; q0 = exp_q0[k];
-            q1 = 0.15f / DEG;
-        }
-        p->q[k][0] = (int32_t)(q0 * Q_ST);
-        p->q[k][1] = p->q[k][2] = (int32_t)(q1 * Q_ST);
+        const int32_t m = (int32_t)FX_READ_U32(&rb_init_m[set][k]);
+        p->q[k][0] = (int32_t)FX_READ_U32(&rb_init_q0[set][k]);
+        p->q[k][1] = p->q[k][2] = q1;
         for (uint8_t i = 0; i < NI; ++i) {
-            p->m[i][k] = (int32_t)(m * A_ST);
-            p->v[i][k] = (int32_t)(v * A_ST);
-            p->r[i][k] = (int32_t)(r * R_ST);
-            p->w[i][k] = recip_w(p->v[i][k]);
+            p->m[i][k] = m;
+            p->v[i][k] = v;
+            p->r[i][k] = r;
+            p->w[i][k] = w;
         }
     }
     p->y_prev = 0;
