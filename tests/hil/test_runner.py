@@ -113,16 +113,16 @@ def test_paper_variant_is_driven_by_the_laws_torque(tmp_path) -> None:  # type: 
 
 
 @needs_elf
-@pytest.mark.xfail(
-    strict=True,
-    reason="firmware today: RIBTC balances in the image, but its whole control period "
-    "(output + adaptation + measurement stage + receive/transmit, ~26 k CPU cycles) "
-    "overruns the 24 000-cycle budget, so every answer misses its deadline and the "
-    "cycles/deadline criteria fail (docs/firmware.md); strict, so a fix shows as XPASS",
-)
 def test_ribtc_firmware_balances_in_the_virtual_mega(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # The default law (RIBTC, all four adaptive laws) through the real image, lockstep:
+    # balances from 1.5 deg for the full 20 s and passes every criterion of `balance`,
+    # the firmware's whole period inside 24 000 cycles with no deadline missed.
     rec = run_scenario("balance", backend="virtual", out_dir=tmp_path)
     assert rec.verdict.outcome is Outcome.PASSED, rec.verdict.reasons
+    m = rec.metrics
+    assert m["ticks"] == 13_333 and m["fell"] is False
+    assert m["fw_cycles_max"] < 24_000 and m["deadline_misses"] == 0
+    assert rec.controller == "ribtc"
 
 
 @needs_elf
