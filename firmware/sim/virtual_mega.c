@@ -21,6 +21,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <avr_timer.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
 #include <sim_core.h>
@@ -324,9 +325,321 @@ static void quiet_logger(avr_t *a, const int level, const char *fmt, va_list ap)
 	vfprintf(stderr, fmt, ap);
 }
 
+// ---- phase-correct PWM on the 16-bit timers (WGM 1-3) ---------------------------
+//
+// simavr 1.6's ATmega2560 tables leave WGM 1-3 of Timer1/3/4/5 empty ("none"): such a
+// timer runs with TOP 0, raising TOVn every prescaler period, TCNTn reads 0 and no
+// compare match ever happens. Its own phase-correct kind (avr_timer_wgm_fc_pwm, used by
+// other cores) counts one slope only: period prescaler x (TOP + 1), one match per
+// period. The harness models these modes as the datasheet describes them (ATmega2560
+// 17.9.5 and the timing diagrams 17.10): TCNTn counts BOTTOM..TOP..BOTTOM, one step
+// per prescaler edge (period 2 x TOP timer clocks: 510 at 8 bits, 490.2 Hz at clk/64);
+// a flag is set at the timer clock that leaves the value (OCFnx when TCNTn leaves
+// OCRnx, counting up and counting down; TOVn when it leaves BOTTOM); the compare
+// registers are double-buffered: the CPU writes (and reads back) the buffer, which the
+// compare unit takes at TOP. The prescaler is the chip's free-running one, so timer
+// clock edges fall on multiples of N cycles since reset. simavr's own model is kept
+// inert for these modes (a wgm_op kind it does not know) and keeps every other mode.
+// Not modelled: the OCnx pin levels (the harness reads duties from OCRnx).
+
+#define PC_INERT_KIND 0x7F // no avr_timer_wgm_* kind: simavr schedules nothing
+
+typedef struct {
+	avr_timer_t *t;
+	int on;                  // counting in a phase-correct mode
+	uint32_t top, pre;       // TOP, prescaler (cycles per timer clock)
+	uint64_t anchor;         // a timer-clock edge; from it on, phase == anchor_phase
+	uint32_t anchor_phase;   // 0 .. 2 TOP - 1: TCNT = phase <= TOP ? phase : 2 TOP - phase
+	uint32_t frozen_phase;   // where a stopped counter stood (keeps its direction)
+	int frozen;
+	uint64_t block_edge;     // a TCNT write blocks compare matches at the next edge
+	uint16_t ocr[AVR_TIMER_COMP_COUNT]; // the compare registers (data[] is the buffer)
+	uint64_t events;         // flags set (TOV + OCF), for --stats
+} pc_timer_t;
+
+static pc_timer_t pc_timers[4];
+static int pc_count;
+static int pc_model = 1;        // --simavr-timers turns it off (comparison runs)
+static uint64_t prescaler_origin; // cycle of the last chip reset: the prescaler's phase
+
+typedef struct {
+	pc_timer_t *pt;
+	avr_io_addr_t addr;
+	avr_io_write_t w;
+	void *w_param;
+	avr_io_read_t r;
+	void *r_param;
+} pc_hook_t;
+
+static pc_hook_t pc_hooks[16];
+static int pc_hook_count;
+
+static uint16_t reg16(avr_io_addr_t lo, avr_io_addr_t hi)
+{
+	return (uint16_t)(avr->data[lo] | (hi ? avr->data[hi] << 8 : 0));
+}
+
+static uint32_t pc_tri(const pc_timer_t *pt, uint32_t phase)
+{
+	return phase <= pt->top ? phase : 2 * pt->top - phase;
+}
+
+// Phase at cycle c (c >= anchor): the edges at anchor + k N, k >= 1, each advance it.
+static uint32_t pc_phase_at(const pc_timer_t *pt, uint64_t c)
+{
+	uint64_t k = (c - pt->anchor) / pt->pre;
+	return (uint32_t)((pt->anchor_phase + k) % (2 * pt->top));
+}
+
+// Is leaving phase q an event (a flag to set or the TOP update)?
+static int pc_is_event(const pc_timer_t *pt, uint32_t q)
+{
+	if (q == 0 || q == pt->top)
+		return 1;
+	for (int i = 0; i < AVR_TIMER_COMP_COUNT; i++) {
+		if (!pt->t->comp[i].r_ocr)
+			continue;
+		uint32_t o = pt->ocr[i];
+		if (q == o || (o > 0 && o < pt->top && q == 2 * pt->top - o))
+			return 1;
+	}
+	return 0;
+}
+
+// The cycle of the next edge that leaves an event phase, the counter standing at
+// `phase` since edge `edge`.
+static uint64_t pc_next_event(const pc_timer_t *pt, uint64_t edge, uint32_t phase)
+{
+	uint32_t period = 2 * pt->top;
+	uint32_t best = period; // TOV (q = 0) is always an event: found within one period
+	uint32_t cand[2 + 2 * AVR_TIMER_COMP_COUNT];
+	int n = 0;
+	cand[n++] = 0;
+	cand[n++] = pt->top;
+	for (int i = 0; i < AVR_TIMER_COMP_COUNT; i++) {
+		if (!pt->t->comp[i].r_ocr)
+			continue;
+		uint32_t o = pt->ocr[i];
+		if (o <= pt->top)
+			cand[n++] = o;
+		if (o > 0 && o < pt->top)
+			cand[n++] = period - o;
+	}
+	for (int i = 0; i < n; i++) {
+		uint32_t d = (cand[i] + period - phase) % period; // edges after the next one
+		if (d < best)
+			best = d;
+	}
+	return edge + (uint64_t)(best + 1) * pt->pre;
+}
+
+static avr_cycle_count_t pc_event(avr_t *a, avr_cycle_count_t when, void *param)
+{
+	pc_timer_t *pt = param;
+	avr_timer_t *t = pt->t;
+	for (;;) {
+		// `when` is an edge: it leaves the phase the counter stood at until now.
+		uint32_t q = pc_phase_at(pt, when - 1);
+		pt->anchor = when;
+		pt->anchor_phase = (q + 1) % (2 * pt->top);
+		if (pc_is_event(pt, q)) {
+			if (when != pt->block_edge)
+				for (int i = 0; i < AVR_TIMER_COMP_COUNT; i++) {
+					if (!t->comp[i].r_ocr)
+						continue;
+					uint32_t o = pt->ocr[i];
+					if (q == o || (o > 0 && o < pt->top && q == 2 * pt->top - o)) {
+						avr_raise_interrupt(a, &t->comp[i].interrupt);
+						pt->events++;
+					}
+				}
+			if (q == 0) {
+				avr_raise_interrupt(a, &t->overflow);
+				pt->events++;
+			}
+			if (q == pt->top) // double buffer: the compare unit takes OCRnx at TOP
+				for (int i = 0; i < AVR_TIMER_COMP_COUNT; i++)
+					if (t->comp[i].r_ocr)
+						pt->ocr[i] = reg16(t->comp[i].r_ocr, t->comp[i].r_ocrh);
+		}
+		uint64_t next = pc_next_event(pt, when, pt->anchor_phase);
+		if (next > a->cycle)
+			return next;
+		when = next; // more than one event behind (prescaler 1 and a long instruction)
+	}
+}
+
+static void pc_stop(pc_timer_t *pt)
+{
+	if (!pt->on)
+		return;
+	pt->frozen_phase = pc_phase_at(pt, avr->cycle);
+	pt->frozen = 1;
+	uint32_t v = pc_tri(pt, pt->frozen_phase);
+	avr->data[pt->t->r_tcnt] = (uint8_t)v;
+	if (pt->t->r_tcnth)
+		avr->data[pt->t->r_tcnth] = (uint8_t)(v >> 8);
+	avr_cycle_timer_cancel(avr, pc_event, pt);
+	pt->on = 0;
+}
+
+// The counter stands at `phase` from now; it moves at the next prescaler edge.
+static void pc_run_from(pc_timer_t *pt, uint32_t phase)
+{
+	uint64_t k = (avr->cycle - prescaler_origin) / pt->pre;
+	pt->anchor = prescaler_origin + k * pt->pre; // the last edge at or before now
+	pt->anchor_phase = phase;
+	avr_cycle_timer_cancel(avr, pc_event, pt);
+	uint64_t next = pc_next_event(pt, pt->anchor, phase);
+	avr_cycle_timer_register(avr, next - avr->cycle, pc_event, pt);
+}
+
+// After a write to TCCRnA/TCCRnB: enter, leave or re-time the phase-correct model.
+static void pc_update(pc_timer_t *pt)
+{
+	avr_timer_t *t = pt->t;
+	uint8_t mode = avr_regbit_get_array(avr, t->wgm, ARRAY_SIZE(t->wgm));
+	uint8_t cs = avr_regbit_get_array(avr, t->cs, ARRAY_SIZE(t->cs));
+	int want = mode >= 1 && mode <= 3 && cs && t->cs_div[cs] != AVR_TIMER_EXTCLK_CHOOSE;
+	uint32_t top = want ? (0x100u << (mode - 1)) - 1u : 0;
+	uint32_t pre = want ? 1u << t->cs_div[cs] : 0;
+	if (pt->on && want && top == pt->top && pre == pt->pre)
+		return; // COM bits or the like: the counter goes on
+	int was_on = pt->on;
+	pc_stop(pt);
+	if (!want)
+		return;
+	uint32_t v = reg16(t->r_tcnt, t->r_tcnth);
+	uint32_t phase;
+	if (pt->frozen && top == pt->top && v == pc_tri(pt, pt->frozen_phase))
+		phase = pt->frozen_phase; // restarted where it stopped, same direction
+	else
+		phase = v <= top ? v : v % (2 * top); // counting up from the register's value
+	if (!was_on) // entering from a mode without buffering: the registers are current
+		for (int i = 0; i < AVR_TIMER_COMP_COUNT; i++)
+			if (t->comp[i].r_ocr)
+				pt->ocr[i] = reg16(t->comp[i].r_ocr, t->comp[i].r_ocrh);
+	pt->top = top;
+	pt->pre = pre;
+	pt->on = 1;
+	pt->frozen = 0;
+	pc_run_from(pt, phase);
+}
+
+static pc_hook_t *pc_hook_of(void *param) { return (pc_hook_t *)param; }
+
+static void pc_ctl_write(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+	pc_hook_t *h = pc_hook_of(param);
+	if (h->w)
+		h->w(a, addr, v, h->w_param);
+	else
+		a->data[addr] = v;
+	pc_update(h->pt);
+}
+
+static void pc_tcnt_write(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+	pc_hook_t *h = pc_hook_of(param);
+	pc_timer_t *pt = h->pt;
+	if (!pt->on) {
+		if (h->w)
+			h->w(a, addr, v, h->w_param);
+		else
+			a->data[addr] = v;
+		return;
+	}
+	a->data[addr] = v; // the low byte; the high byte was written before it (TEMP)
+	uint32_t phase_now = pc_phase_at(pt, a->cycle);
+	uint32_t nv = reg16(pt->t->r_tcnt, pt->t->r_tcnth);
+	if (nv > pt->top)
+		nv %= 2 * pt->top;
+	int down = phase_now > pt->top;
+	uint32_t phase = down && nv > 0 && nv < pt->top ? 2 * pt->top - nv : nv;
+	pc_run_from(pt, phase);
+	pt->block_edge = pt->anchor + pt->pre;
+}
+
+static uint8_t pc_tcnt_read(avr_t *a, avr_io_addr_t addr, void *param)
+{
+	pc_hook_t *h = pc_hook_of(param);
+	pc_timer_t *pt = h->pt;
+	if (!pt->on)
+		return h->r ? h->r(a, addr, h->r_param) : a->data[addr];
+	uint32_t v = pc_tri(pt, pc_phase_at(pt, a->cycle));
+	a->data[pt->t->r_tcnt] = (uint8_t)v;
+	if (pt->t->r_tcnth)
+		a->data[pt->t->r_tcnth] = (uint8_t)(v >> 8); // TCNTnH reads the TEMP copy
+	return a->data[addr];
+}
+
+static void pc_hook(pc_timer_t *pt, avr_io_addr_t addr, avr_io_write_t w, int read_too)
+{
+	for (int i = 0; i < pc_hook_count; i++)
+		if (pc_hooks[i].addr == addr)
+			return; // TCCRnB holds both WGMn2/3 and CSn: one hook
+	if (pc_hook_count == (int)ARRAY_SIZE(pc_hooks))
+		die(2, "too many timer register hooks");
+	pc_hook_t *h = &pc_hooks[pc_hook_count++];
+	int io = AVR_DATA_TO_IO(addr);
+	h->pt = pt;
+	h->addr = addr;
+	h->w = avr->io[io].w.c;
+	h->w_param = avr->io[io].w.param;
+	avr->io[io].w.c = w;
+	avr->io[io].w.param = h;
+	if (read_too) {
+		h->r = avr->io[io].r.c;
+		h->r_param = avr->io[io].r.param;
+		avr->io[io].r.c = pc_tcnt_read;
+		avr->io[io].r.param = h;
+	}
+}
+
+static void pc_install(void)
+{
+	prescaler_origin = avr->cycle;
+	if (!pc_model)
+		return;
+	for (avr_io_t *io = avr->io_port; io; io = io->next) {
+		if (strcmp(io->kind, "timer"))
+			continue;
+		avr_timer_t *t = (avr_timer_t *)io;
+		if (!t->r_tcnth || !strchr("1345", t->name) || pc_count == (int)ARRAY_SIZE(pc_timers))
+			continue; // the 16-bit timers
+		for (int m = 1; m <= 3; m++) {
+			if (t->wgm_op[m].kind != avr_timer_wgm_none)
+				die(2, "timer%c WGM %d is already modelled by this libsimavr", t->name, m);
+			t->wgm_op[m].kind = PC_INERT_KIND;
+			t->wgm_op[m].size = (uint32_t)(7 + m);
+		}
+		pc_timer_t *pt = &pc_timers[pc_count++];
+		memset(pt, 0, sizeof *pt);
+		pt->t = t;
+		pc_hook(pt, t->wgm[0].reg, pc_ctl_write, 0);
+		pc_hook(pt, t->wgm[2].reg, pc_ctl_write, 0);
+		pc_hook(pt, t->cs[0].reg, pc_ctl_write, 0);
+		pc_hook(pt, t->r_tcnt, pc_tcnt_write, 1);
+	}
+	if (pc_count != 4)
+		die(2, "expected the 4 16-bit timers of the ATmega2560, found %d", pc_count);
+}
+
+static void pc_reset(void)
+{
+	prescaler_origin = avr->cycle;
+	for (int i = 0; i < pc_count; i++) {
+		avr_cycle_timer_cancel(avr, pc_event, &pc_timers[i]);
+		pc_timers[i].on = 0;
+		pc_timers[i].frozen = 0;
+		pc_timers[i].block_edge = 0;
+	}
+}
+
 static void chip_reset(void)
 {
 	avr_reset(avr);
+	pc_reset();
 	avr->pc = avr->reset_pc;
 	rx_tx_reset();
 	boot_reset_count++;
@@ -380,6 +693,7 @@ static void setup_chip(void)
 			uart0 = (avr_uart_t *)io;
 	if (!uart0)
 		die(2, "UART0 module not found");
+	pc_install();
 	rx_tx_reset();
 }
 
@@ -446,14 +760,23 @@ static uint64_t cpu_ns(void)
 	return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
+static uint64_t pc_events_total(void)
+{
+	uint64_t n = 0;
+	for (int i = 0; i < pc_count; i++)
+		n += pc_timers[i].events;
+	return n;
+}
+
 static void print_stats(void)
 {
 	fprintf(stderr,
 		"STATS requests=%llu instructions=%llu cycles=%llu asleep_cycles=%llu sleeps=%llu "
-		"timer_runs=%llu sim_ns=%llu reply_ns=%llu wait_ns=%llu cpu_ns=%llu\n",
+		"timer_runs=%llu pc_events=%llu sim_ns=%llu reply_ns=%llu wait_ns=%llu cpu_ns=%llu\n",
 		(unsigned long long)stats.requests, (unsigned long long)stats.instructions,
 		(unsigned long long)stats.cycles, (unsigned long long)stats.asleep_cycles,
 		(unsigned long long)stats.sleeps, (unsigned long long)stats.timer_runs,
+		(unsigned long long)pc_events_total(),
 		(unsigned long long)stats.sim_ns, (unsigned long long)stats.reply_ns,
 		(unsigned long long)stats.wait_ns, (unsigned long long)cpu_ns());
 }
@@ -817,6 +1140,7 @@ static void usage(void)
 	      "  --reset-hold-ms N      real time: reset pulse length on open (default 20)\n"
 	      "  --no-baud-check        real time: do not garble on a baud mismatch\n"
 	      "  --no-overrun-model     allow simavr's 64-byte RX FIFO (real chip: 2)\n"
+	      "  --simavr-timers        leave WGM 1-3 of the 16-bit timers to libsimavr (comparison)\n"
 	      "  --stats                on exit, print a STATS line (time and work split) to stderr\n"
 	      "  --quantum-us N         real time: wall-clock sync quantum (default 150)\n"
 	      "  --max-catchup-us N     real time: catch-up cap after a stall (default 1000)\n",
@@ -846,7 +1170,8 @@ int main(int argc, char **argv)
 		O_NOOVR,
 		O_QUANTUM,
 		O_CATCHUP,
-		O_STATS
+		O_STATS,
+		O_SIMTIMERS
 	};
 	static const struct option lo[] = {{"lockstep", no_argument, 0, O_LOCKSTEP},
 					   {"realtime", no_argument, 0, O_REALTIME},
@@ -859,6 +1184,7 @@ int main(int argc, char **argv)
 					   {"quantum-us", required_argument, 0, O_QUANTUM},
 					   {"max-catchup-us", required_argument, 0, O_CATCHUP},
 					   {"stats", no_argument, 0, O_STATS},
+					   {"simavr-timers", no_argument, 0, O_SIMTIMERS},
 					   {"help", no_argument, 0, 'h'},
 					   {0, 0, 0, 0}};
 	int c;
@@ -877,6 +1203,7 @@ int main(int argc, char **argv)
 			opt.max_catchup_us = parse_u32("--max-catchup-us", optarg, 0, 10000000);
 			break;
 		case O_STATS: opt.stats = 1; break;
+		case O_SIMTIMERS: pc_model = 0; break;
 		case 'h': usage(); return 0;
 		default: usage(); return 2;
 		}
