@@ -10,6 +10,7 @@ when TCNT4 passes OCR4x counting up (at OCR · 64 cycles after BOTTOM) and count
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 from pathlib import Path
 
@@ -91,8 +92,8 @@ def test_tcnt4_counts_up_and_down_one_step_per_64_cycles(recs: list[Record]) -> 
 def test_tov4_once_per_510_timer_clocks(recs: list[Record]) -> None:
     tov = unwrap([t for k, t, _ in recs if k == "O"])
     assert len(tov) >= 4
-    assert {b - a for a, b in zip(tov, tov[1:])} == {PERIOD}
-    assert 16e6 / PERIOD == pytest.approx(490.196, abs=1e-3)
+    assert {b - a for a, b in itertools.pairwise(tov)} == {PERIOD}
+    assert pytest.approx(490.196, abs=1e-3) == 16e6 / PERIOD
 
 
 def _offsets(recs: list[Record], kind: str) -> list[tuple[int, int]]:
@@ -150,5 +151,5 @@ def test_simavr_alone_has_no_phase_correct_mode() -> None:
     recs = probe("--simavr-timers")
     assert {v for k, _, v in recs if k == "S"} == {0}
     tov = unwrap([t for k, t, _ in recs if k == "O"])
-    assert max(b - a for a, b in zip(tov, tov[1:])) < 1000  # chip: 32 640
+    assert max(b - a for a, b in itertools.pairwise(tov)) < 1000  # chip: 32 640
     assert not [k for k, _, _ in recs if k in "AB"]
