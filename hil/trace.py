@@ -258,6 +258,23 @@ class TraceBuilder:
         self._buf[self._n] = row
         self._n += 1
 
+    def extend_columns(self, columns: Mapping[str, Any]) -> None:
+        """Many ticks at once: one equal-length 1-D array per column of `COLUMN_NAMES`
+        (the batched lockstep loop fills its runs' traces column-wise)."""
+        missing = [n for n in COLUMN_NAMES if n not in columns]
+        if missing:
+            raise TraceError(f"missing trace column(s): {', '.join(missing)}")
+        n = len(columns["t"])
+        while self._n + n > self._buf.shape[0]:
+            self._grow()
+        part = self._buf[self._n : self._n + n]
+        for name in COLUMN_NAMES:
+            col = columns[name]
+            if len(col) != n:
+                raise TraceError(f"column {name!r}: length {len(col)} differs from 't' ({n})")
+            part[name] = col
+        self._n += n
+
     def append(self, **values: Any) -> None:
         """One tick by column name; columns not given take their documented fill value."""
         row = list(self._DEFAULT_ROW)

@@ -4,6 +4,9 @@
 Scenario j of ``BatchPlant(n, params, sensors, seeds, variant, events)`` follows the
 trajectory of ``Plant(params[j], sensors[j], seeds[j], variant, events[j])`` to
 floating-point rounding (numpy's sin/tanh may differ from libm's in the last bit).
+Pass ``ops`` with libm's sin/tanh/exp over arrays (``core.ARRAY`` with those three
+replaced, e.g. ``hil.loop.lockstep_batch.exact_ops``) and it follows it bit for bit:
+every other operation is elementwise IEEE arithmetic, as in the scalar plant.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from plant_emulator import core, sensors
-from plant_emulator.core import ARRAY, Coeffs
+from plant_emulator.core import ARRAY, Coeffs, _Ops
 from plant_emulator.events import HOLD, VALUE, BatchSchedule, BatchTickEffects, Event
 from plant_emulator.noise import NoiseBlocks
 from plant_emulator.params import PlantParams
@@ -67,10 +70,12 @@ class BatchPlant:
         seeds: Sequence[int] | None = None,
         variant: Variant = "rig",
         events: Sequence[Sequence[Event | dict[str, Any]]] | None = None,
+        ops: _Ops | None = None,
     ) -> None:
         if n < 1:
             raise ValueError(f"n={n} must be >= 1")
         self.n = n
+        self._m = ops if ops is not None else ARRAY
         plist = _per_scenario("params", params, n, PlantParams)
         self.params = [p if p is not None else PlantParams() for p in plist]
         p0 = self.params[0]
@@ -169,7 +174,9 @@ class BatchPlant:
             self._event = np.full(self.n, -1, dtype=np.int64)
             return
         self._event = fx.active
-        live = ~self._fallen
+        # Only scenarios with an active event take its effects (x + 0.0 is not x for
+        # x = -0.0: the scalar plant leaves the others untouched, so must this).
+        live = ~self._fallen & (fx.active >= 0)
         self._th = np.where(live, self._th + fx.d_theta, self._th)
         self._thd = np.where(live, self._thd + fx.d_theta_dot, self._thd)
         fall = self._c.fall
@@ -190,13 +197,14 @@ class BatchPlant:
         off = fx.offset if fx is not None else np.zeros((3, 1))
         self._yi = sensors.lag_update(self._yi, self._th, sc.i_alpha)
         ri = sensors.incl_counts(
-            self._yi + sc.i_bias + sc.i_std * nz["incl"].next() + off[0], ARRAY
+            self._yi + sc.i_bias + sc.i_std * nz["incl"].next() + off[0], self._m
         )
         self._yg = sensors.lag_update(self._yg, self._thd, sc.g_alpha)
-        rg = sensors.gyro_counts(self._yg + self._bg + sc.g_std * nz["gyro"].next() + off[1], ARRAY)
+        m = self._m
+        rg = sensors.gyro_counts(self._yg + self._bg + sc.g_std * nz["gyro"].next() + off[1], m)
         self._bg = self._bg + sc.g_rw_step * nz["gyro_rw"].next()
-        re = sensors.enc_counts(self._x + off[2], sc.enc_r, ARRAY)
-        rf = sensors.flywheel_enc_counts(self._phi, self._c.N, ARRAY).astype(np.int64)
+        re = sensors.enc_counts(self._x + off[2], sc.enc_r, self._m)
+        rf = sensors.flywheel_enc_counts(self._phi, self._c.N, self._m).astype(np.int64)
         out = np.stack([ri, rg, re]).astype(np.int64)
         if fx is not None:
             last = self._last if self._last is not None else out
@@ -225,12 +233,13 @@ class BatchPlant:
 
     def _advance(self, u: np.ndarray, dd: np.ndarray) -> None:
         self.sensor_readings()
-        c, fx, m = self._c, self._fx, ARRAY
+        c, fx, m = self._c, self._fx, self._m
         ks: Any = 1.0
         rough_extra: Any = 0.0
         if fx is not None:
-            u = u + fx.lean_add
-            dd = dd + fx.drive_add
+            act = fx.active >= 0
+            u = np.where(act, u + fx.lean_add, u)
+            dd = np.where(act, dd + fx.drive_add, dd)
             ks, rough_extra = fx.ks, fx.rough_std
         rig = self.variant == "rig"
         duty_sat = (np.abs(u) >= 1.0) if rig else np.zeros(self.n, dtype=bool)
@@ -282,7 +291,7 @@ class BatchPlant:
         if self.variant == "paper":
             return np.zeros(self.n), np.broadcast_to(ks * V, (self.n,)).astype(np.float64)
         i_eff, tau_F, _, _ = core.rig_outputs(
-            self._phd, self._i, self._xd, V, Vd, ks, self._c, ARRAY
+            self._phd, self._i, self._xd, V, Vd, ks, self._c, self._m
         )
         return (
             np.broadcast_to(i_eff, (self.n,)).astype(np.float64),

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Sequence
+from functools import lru_cache
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from hil.backends.base import LockstepRig, PeriodIO, Received, RigError
 from hil.controllers import library_path
@@ -54,17 +55,49 @@ class _Lib:
         self.take.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint16]
         self.lost.restype = ctypes.c_uint16
         self.lost.argtypes = [ctypes.c_void_p]
+        # Batched lockstep (hil.loop.lockstep_batch); absent from older builds.
+        self.period_batch = getattr(lib, "host_rig_period_batch", None)
+        self.batch_io_size = getattr(lib, "host_batch_io_size", None)
+        self.vec = {
+            name: getattr(lib, f"host_vec_{name}", None) for name in ("sin", "tanh", "exp")
+        }
+        if self.period_batch is not None:
+            self.period_batch.restype = None
+            self.period_batch.argtypes = [
+                ctypes.c_void_p,
+                ctypes.c_size_t,
+                ctypes.c_uint32,
+                ctypes.c_uint16,
+                ctypes.c_void_p,
+            ]
+        if self.batch_io_size is not None:
+            self.batch_io_size.restype = ctypes.c_size_t
+            self.batch_io_size.argtypes = []
+        for fn in self.vec.values():
+            if fn is not None:
+                fn.restype = None
+                fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint32]
+
+
+@lru_cache(maxsize=4)
+def load_library(path: Path) -> _Lib:
+    """The host build at `path`, loaded once per process."""
+    return _Lib(path)
 
 
 class NativeRig(LockstepRig):
     backend: ClassVar = "native"
     has_firmware_clock: ClassVar[bool] = False
 
-    def __init__(self, library: str | Path | None = None) -> None:
+    def __init__(self, library: str | Path | None = None, *, memory: Any = None) -> None:
+        """`memory`: where the rig's state lives, a ctypes pointer to host_rig_size()
+        bytes the caller keeps alive (a batch lays its rigs out in one buffer); default
+        a buffer of the rig's own."""
         super().__init__()
         self.library = Path(library) if library is not None else library_path()
         self._lib: _Lib | None = None
-        self._mem: ctypes.Array[ctypes.c_char] | None = None
+        self._mem: Any = None
+        self._memory = memory
         self._dec = StreamDecoder()
         self._out = ctypes.create_string_buffer(_TAKE_CAP)
         self._dl = ctypes.c_int16()
@@ -82,8 +115,12 @@ class NativeRig(LockstepRig):
         return self._k * self.period_s
 
     def open(self) -> Hello:
-        self._lib = _Lib(self.library)
-        self._mem = ctypes.create_string_buffer(self._lib.size())
+        self._lib = load_library(self.library)
+        self._mem = (
+            self._memory
+            if self._memory is not None
+            else ctypes.create_string_buffer(self._lib.size())
+        )
         self._lib.init(self._mem, RESET_POWER_ON)
         for r in self._collect():
             self._note(r)
