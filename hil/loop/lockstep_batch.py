@@ -78,14 +78,23 @@ def exact_ops(lib: _Lib | None = None) -> _Ops:
 
 
 def _libm(c_fn: Any, scalar: Callable[[float], float]) -> Callable[[Any], Any]:
+    # Buffers per length with their addresses cached: `ndarray.ctypes` costs more than
+    # the libm loop itself at batch sizes.
+    bufs: dict[int, tuple[np.ndarray, np.ndarray, int, int]] = {}
+
     def f(x: Any) -> Any:
         a = np.asarray(x, dtype=np.float64)
         if a.ndim == 0:
             return scalar(float(a))
-        a = np.ascontiguousarray(a)
-        out = np.empty_like(a)
-        c_fn(a.ctypes.data, out.ctypes.data, a.size)
-        return out
+        n = a.size
+        b = bufs.get(n)
+        if b is None:
+            src, dst = np.empty(n), np.empty(n)
+            b = bufs[n] = (src, dst, src.ctypes.data, dst.ctypes.data)
+        src, dst, p_src, p_dst = b
+        np.copyto(src, a.reshape(n))
+        c_fn(p_src, p_dst, n)
+        return dst.reshape(a.shape).copy()
 
     return f
 
@@ -318,9 +327,13 @@ def run_lockstep_batch(
     fast_frames = np.zeros(n, dtype=np.int64)  # ... all of them: the host decoder's frames
     paper = plant.variant == "paper"
 
-    def finish(j: int, stopped: str) -> None:
+    tks_arr = np.array(tks, dtype=np.int64)
+
+    def finish(j: int, stopped: str, k: int) -> None:
         r = runs[j]
         r.stopped = stopped
+        if stopped == "error":
+            r.n = k  # the failing tick has no row
         r.rig._k = r.k0 + r.n + (1 if stopped == "error" else 0)
         alive[j] = False
         done.append(j)
@@ -405,7 +418,7 @@ def run_lockstep_batch(
         for j, msg in errored:
             runs[j].res.error = msg
             live[j] = False
-            finish(j, "error")
+            finish(j, "error", k)
 
         duty_lean, duty_drive = hold_lean.copy(), hold_drive.copy()
         if paper:
@@ -442,13 +455,10 @@ def run_lockstep_batch(
         }
         for name, v in row.items():
             cols[name][k] = v
-        for j in np.flatnonzero(live):
-            r = runs[j]
-            r.n = k + 1
-            if stop_on_fall and end.fallen[j]:
-                finish(j, "fallen")
-            elif r.n == r.ticks:
-                finish(j, "duration")
+        fell = live & end.fallen if stop_on_fall else np.zeros(n, dtype=bool)
+        for j in np.flatnonzero(live & (fell | (tks_arr == k + 1))):
+            runs[j].n = k + 1
+            finish(j, "fallen" if fell[j] else "duration", k)
         if progress is not None and (k + 1) % progress_every == 0:
             progress(k + 1, ntk)
 
