@@ -58,9 +58,7 @@ class _Lib:
         # Batched lockstep (hil.loop.lockstep_batch); absent from older builds.
         self.period_batch = getattr(lib, "host_rig_period_batch", None)
         self.batch_io_size = getattr(lib, "host_batch_io_size", None)
-        self.vec = {
-            name: getattr(lib, f"host_vec_{name}", None) for name in ("sin", "tanh", "exp")
-        }
+        self.vec = {name: getattr(lib, f"host_vec_{name}", None) for name in ("sin", "tanh", "exp")}
         if self.period_batch is not None:
             self.period_batch.restype = None
             self.period_batch.argtypes = [

@@ -144,15 +144,25 @@ def test_one_variant_per_batch() -> None:
 
 
 def test_exact_ops_make_the_batch_plant_the_scalar_plant() -> None:
-    # numpy's tanh is not libm's on every machine; with exact_ops the batch plant
-    # reproduces each scalar plant to the bit.
+    # numpy's tanh is not libm's on every machine (AVX-512 builds differ in the last
+    # bit); with exact_ops the batch plant reproduces each scalar plant to the bit.
+    # Slow flywheel and drive: the friction tanh terms are off their saturation.
     seeds, n = [3, 4, 5], 600
+
+    def u(k: int) -> tuple[float, float]:
+        return 0.05 * math.sin(0.01 * k), 0.3 * math.sin(0.02 * k)
+
     scalar = []
     for s in seeds:
         p = Plant(sensors="rig-like", seed=s)
-        p.reset(theta0=math.radians(2.0), phi_dot0=30.0)
-        scalar.append([p.step(0.3 * math.sin(0.01 * k), -0.2).phi_dot for k in range(n)])
+        p.reset(theta0=math.radians(2.0), phi_dot0=0.5)
+        states = [p.step(*u(k)) for k in range(n)]
+        scalar.append([(st.theta, st.phi_dot, st.x_dot) for st in states])
     b = BatchPlant(3, sensors="rig-like", seeds=seeds, ops=exact_ops())
-    b.reset(theta0=math.radians(2.0), phi_dot0=30.0)
-    rows = [b.step(np.full(3, 0.3 * math.sin(0.01 * k)), -0.2).phi_dot for k in range(n)]
-    assert np.array(rows).T.tobytes() == np.array(scalar).tobytes()
+    b.reset(theta0=math.radians(2.0), phi_dot0=0.5)
+    rows = []
+    for k in range(n):
+        lean, drive = u(k)
+        st = b.step(np.full(3, lean), drive)
+        rows.append(np.stack([st.theta, st.phi_dot, st.x_dot]))
+    assert np.array(rows).transpose(2, 0, 1).tobytes() == np.array(scalar).tobytes()
