@@ -253,7 +253,8 @@ class Plant:
             a = t0 + s * h
             b = a + h
             if rig:
-                V = core.bridge_voltage(u, a, b, c, FLOAT)
+                # The average model's voltage is bridge_voltage's own `avg` branch.
+                V = core.bridge_voltage(u, a, b, c, FLOAT) if c.pwm_switched else c.Vs * u
             tau = tau_rough
             for p0, p1, mag in pulses:
                 tau += mag * core.pulse_overlap(a, b, p0, p1, FLOAT) / h

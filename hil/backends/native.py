@@ -134,9 +134,14 @@ class NativeRig(LockstepRig):
         assert self._lib is not None and self._mem is not None
         out: list[Received] = []
         t = self.t
-        while n := self._lib.take(self._mem, self._out, _TAKE_CAP):
-            out += [Received(m, t) for m in self._dec.feed(self._out.raw[:n])]
-        return out
+        take, mem, buf = self._lib.take, self._mem, self._out
+        while True:
+            n = take(mem, buf, _TAKE_CAP)
+            if n:
+                # string_at copies the n bytes taken, not the whole buffer as .raw does.
+                out += [Received(m, t) for m in self._dec.feed(ctypes.string_at(buf, n))]
+            if n < _TAKE_CAP:  # the queue is empty now: no second call to learn it
+                return out
 
     def send(self, data: bytes) -> None:
         self._pending += data
