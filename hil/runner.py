@@ -19,7 +19,7 @@ import importlib.metadata
 import platform
 import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -91,29 +91,9 @@ def run_scenario(
     opened rig before the run (tests use it to reach the harness).
     """
     wall0 = time.monotonic()
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
-    if isinstance(scenario, Scenario) and overrides:
-        sc = sc.with_overrides(list(overrides))
-    sc = _with_controller(sc, controller)
-    if seed is not None:
-        sc = sc.with_overrides([f"seed={int(seed)}"])
-    run_id = make_run_id(sc, backend, mode)
-    run_dir = Path(out_dir) / run_id
-    meta: dict[str, Any] = {
-        "run_id": run_id,
-        "scenario": sc.to_data(),
-        "scenario_name": sc.name,
-        "controller": sc.controller.name,
-        "seed": sc.seed,
-        "backend": backend,
-        "mode": mode,
-        "packages": package_versions(),
-        "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "events": _events_meta(sc),
-        "fault_injection": (fault_injection or FaultInjection()).model_dump(mode="json"),
-    }
-    cfg = RigConfig.from_scenario(sc)
-    meta["rig_config"] = cfg.model_dump(mode="json")
+    sc, run_id, run_dir, meta, cfg = _prepare(
+        scenario, backend, mode, controller, seed, overrides, fault_injection, out_dir
+    )
     error: str | None = None
     trace: Trace | None = None
     rig: Rig | None = None
@@ -162,6 +142,59 @@ def run_scenario(
                 rig.close()
             except (RigError, OSError) as e:  # already broken: the first reason stands
                 error = error or f"closing the rig: {e}"
+    return _finish(sc, backend, mode, run_id, run_dir, meta, trace, error, plots, wall0)
+
+
+def _prepare(
+    scenario: Scenario | str | Path,
+    backend: str,
+    mode: str,
+    controller: str | None,
+    seed: int | None,
+    overrides: tuple[str, ...],
+    fault_injection: FaultInjection | None,
+    out_dir: str | Path,
+) -> tuple[Scenario, str, Path, dict[str, Any], RigConfig]:
+    """The scenario as run, its id and directory, the meta known before the run."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides)
+    if isinstance(scenario, Scenario) and overrides:
+        sc = sc.with_overrides(list(overrides))
+    sc = _with_controller(sc, controller)
+    if seed is not None:
+        sc = sc.with_overrides([f"seed={int(seed)}"])
+    run_id = make_run_id(sc, backend, mode)
+    run_dir = Path(out_dir) / run_id
+    meta: dict[str, Any] = {
+        "run_id": run_id,
+        "scenario": sc.to_data(),
+        "scenario_name": sc.name,
+        "controller": sc.controller.name,
+        "seed": sc.seed,
+        "backend": backend,
+        "mode": mode,
+        "packages": package_versions(),
+        "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "events": _events_meta(sc),
+        "fault_injection": (fault_injection or FaultInjection()).model_dump(mode="json"),
+    }
+    cfg = RigConfig.from_scenario(sc)
+    meta["rig_config"] = cfg.model_dump(mode="json")
+    return sc, run_id, run_dir, meta, cfg
+
+
+def _finish(
+    sc: Scenario,
+    backend: str,
+    mode: str,
+    run_id: str,
+    run_dir: Path,
+    meta: dict[str, Any],
+    trace: Trace | None,
+    error: str | None,
+    plots: bool,
+    wall0: float,
+) -> RunRecord:
+    """Metrics, verdict, trace and plots on disk: the record of a finished run."""
     if trace is None:
         trace = TraceBuilder(capacity=1).build()
     if error is not None:
@@ -197,3 +230,100 @@ def run_scenario(
         plots=plot_files,
         wall_time_s=time.monotonic() - wall0,
     )
+
+
+# Bytes of trace a batch may hold at once (its runs' traces fill in memory together).
+_BATCH_TRACE_BYTES = 1 << 30
+_ROW_BYTES = 25 * 8
+
+
+def run_native_batch(
+    scenarios: Sequence[Scenario | str | Path],
+    out_dirs: Sequence[str | Path],
+    *,
+    fault_injections: Sequence[FaultInjection | None] | None = None,
+    library: str | Path | None = None,
+    plots: bool = True,
+    max_batch: int = 256,
+    progress: Progress | None = None,
+) -> list[RunRecord]:
+    """`run_scenario(scenarios[j], backend="native", out_dir=out_dirs[j], ...)` for every
+    j, the lockstep loops batched (`hil.loop.lockstep_batch`: one loop for runs sharing
+    plant variant, dt and substeps, at most `max_batch` at once). Each run's trace,
+    metrics and verdict are those of its single run; records come back in input order.
+    `progress(done, total)` counts finished runs."""
+    from hil.loop.lockstep_batch import NativeBatch, batch_plant, run_lockstep_batch
+
+    n = len(scenarios)
+    if len(out_dirs) != n:
+        raise ValueError(f"out_dirs: {len(out_dirs)} for {n} scenarios")
+    injs = list(fault_injections) if fault_injections is not None else [None] * n
+    preps = [
+        _prepare(s, "native", "lockstep", None, None, (), injs[j], out_dirs[j])
+        for j, s in enumerate(scenarios)
+    ]
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for j, (sc, *_) in enumerate(preps):
+        p = sc.plant_params()
+        groups.setdefault((sc.plant.variant, p.dt, p.substeps), []).append(j)
+    chunks: list[list[int]] = []
+    for idx in groups.values():
+        cur: list[int] = []
+        for j in idx:
+            ticks = max([preps[i][0].ticks for i in cur] + [preps[j][0].ticks])
+            if cur and (
+                len(cur) >= max_batch or ticks * (len(cur) + 1) * _ROW_BYTES > _BATCH_TRACE_BYTES
+            ):
+                chunks.append(cur)
+                cur = []
+            cur.append(j)
+        if cur:
+            chunks.append(cur)
+
+    out: dict[int, RunRecord] = {}
+    for chunk in chunks:
+        wall0 = time.monotonic()
+        errors: dict[int, str | None] = dict.fromkeys(chunk)
+        traces: dict[int, Trace | None] = dict.fromkeys(chunk)
+        try:
+            with NativeBatch(len(chunk), library) as b:
+                active = []
+                for rig, j in zip(b.rigs, chunk, strict=True):
+                    sc, _, _, meta, cfg = preps[j]
+                    meta["build_id"] = rig.build_id
+                    try:
+                        rig.configure(cfg)
+                        active.append(True)
+                    except (RigError, OSError) as e:
+                        errors[j] = str(e) or type(e).__name__
+                        active.append(False)
+                scs = [preps[j][0] for j in chunk]
+                results = run_lockstep_batch(
+                    b,
+                    batch_plant(scs),
+                    [sc.ticks for sc in scs],
+                    theta_ref=[sc.reference.lean for sc in scs],
+                    x_ref=[sc.x_ref if sc.moving else None for sc in scs],
+                    injection=[injs[j] for j in chunk],
+                    active=active,
+                )
+                for rig, j, res, ok in zip(b.rigs, chunk, results, active, strict=True):
+                    if not ok:
+                        continue
+                    meta = preps[j][3]
+                    errors[j] = res.error
+                    meta["loop"] = res.meta
+                    traces[j] = res.builder.build()
+                    meta["rig"] = rig.describe()
+        except (RigError, OSError) as e:
+            for j in chunk:
+                if traces[j] is None and errors[j] is None:
+                    errors[j] = str(e) or type(e).__name__
+        for j in chunk:
+            sc, run_id, run_dir, meta, _ = preps[j]
+            out[j] = _finish(
+                sc, "native", "lockstep", run_id, run_dir, meta, traces[j], errors[j], plots, wall0
+            )
+            if progress is not None:
+                progress(len(out), n)
+    return [out[j] for j in range(n)]

@@ -70,6 +70,38 @@ def _run_one(
     return rec.model_dump(mode="json")
 
 
+# Native lockstep runs of one campaign share batched loops (hil.loop.lockstep_batch).
+NATIVE_BATCH_MAX = 256
+
+
+def _run_native_chunk(
+    specs: Sequence[RunSpec], backend: str, mode: str, runs_dir: str
+) -> list[dict[str, Any]]:
+    """Worker body for a chunk of native lockstep specs: one batched loop, each record
+    as `_run_one` would give it. A batch that breaks as a whole falls back to running
+    its specs one by one (each then fails or not on its own). Never raises."""
+    try:
+        from hil.runner import run_native_batch
+
+        recs = run_native_batch(
+            [s.scenario for s in specs], [Path(runs_dir) / s.run_id for s in specs]
+        )
+        return [
+            r.model_copy(
+                update={"run_id": s.run_id, "params": s.params, "seed": s.seed}
+            ).model_dump(mode="json")
+            for s, r in zip(specs, recs, strict=True)
+        ]
+    except Exception:
+        return [
+            _run_one(s, backend, mode, None, str(Path(runs_dir) / s.run_id), None) for s in specs
+        ]
+
+
+def _batched(backend: str, mode: str, runner: Runner | None, n_specs: int) -> bool:
+    return backend == "native" and mode == "lockstep" and runner is None and n_specs > 1
+
+
 class ResultStore:
     """`runs.jsonl` (one line per finished run, flushed) and each run's `record.json`."""
 
@@ -124,7 +156,32 @@ def run_specs(
         return rec
 
     out: dict[int, RunRecord] = {}
-    if n == 1:
+    if _batched(backend, mode, runner, len(specs)):
+        # Chunks in spec order; with jobs > 1, one process per chunk at a time.
+        size = min(NATIVE_BATCH_MAX, -(-len(specs) // n))
+        chunks = [list(specs[i : i + size]) for i in range(0, len(specs), size)]
+        if n == 1 or len(chunks) == 1:
+            for c in chunks:
+                for s, d in zip(c, _run_native_chunk(c, backend, mode, str(runs_dir)), strict=True):
+                    out[s.index] = finish(s, d)
+        else:
+            from concurrent.futures import as_completed
+
+            with ProcessPoolExecutor(max_workers=n) as pool:
+                cfuts = {
+                    pool.submit(_run_native_chunk, c, backend, mode, str(runs_dir)): c
+                    for c in chunks
+                }
+                for f in as_completed(cfuts):
+                    c = cfuts[f]
+                    try:
+                        datas: list[dict[str, Any] | None] = list(f.result())
+                        why = ""
+                    except Exception as e:
+                        datas, why = [None] * len(c), f"{type(e).__name__}: {e}"
+                    for s, d in zip(c, datas, strict=True):
+                        out[s.index] = finish(s, d, why)
+    elif n == 1:
         for s in specs:
             d = _run_one(s, backend, mode, port, str(runs_dir / s.run_id), runner)
             out[s.index] = finish(s, d)

@@ -247,11 +247,13 @@ def run_lockstep_batch(
     progress_every: int = 64,
     arm: bool = True,
     stop_on_fall: bool = True,
+    active: Sequence[bool] | None = None,
 ) -> list[LoopResult]:
     """`run_lockstep` for run j = (batch.rigs[j], plant scenario j, ticks[j],
     theta_ref[j], x_ref[j], injection[j]) for every j, in one loop; the rigs are open
     and configured, the plant at its initial states. `theta_ref[j]` may be a constant
-    (no call per tick). Returns one `LoopResult` per run, in order."""
+    (no call per tick). `active[j]` False: rig j is left alone (e.g. its CONFIG failed)
+    and its result is empty. Returns one `LoopResult` per run, in order."""
     n = batch.n
     if plant.n != n:
         raise ValueError(f"plant has {plant.n} scenarios for {n} rigs")
@@ -291,7 +293,12 @@ def run_lockstep_batch(
     first = plant.sensor_readings()
     t0 = plant.t
     alive = np.zeros(n, dtype=bool)
+    act = [True] * n if active is None else [bool(a) for a in active]
+    if len(act) != n:
+        raise ValueError("active needs one entry per run")
     for j, r in enumerate(runs):
+        if not act[j]:
+            continue
         try:
             msg0, _ = sensor_frame(0, _readings(first, j), None if r.x_ref is None else r.x_ref(t0))
             r.rig.prime(msg0)
@@ -465,7 +472,7 @@ def run_lockstep_batch(
     results = []
     for j, r in enumerate(runs):
         results.append(r.res)
-        if r.res.error is not None and r.res.error.startswith("before the run"):
+        if not act[j] or (r.res.error is not None and r.res.error.startswith("before the run")):
             continue
         r.link.fw_rx_error_reports += int(fast_rx[j])
         r.link.decoder.frames += int(fast_frames[j])

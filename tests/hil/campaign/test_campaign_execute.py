@@ -58,3 +58,44 @@ def test_store_writes_each_run_as_it_lands(tmp_path):
     assert back.outcome.value == "failed"
     table = summary_table([record("a", GOOD), record("b", BAD)])
     assert "fell = true" in table and "total: passed 1, failed 1" in table
+
+
+def test_native_lockstep_campaign_runs_batched_each_run_as_its_single_run(tmp_path, monkeypatch):
+    # run_specs batches native lockstep runs (hil.loop.lockstep_batch); a custom runner
+    # takes the one-run-at-a-time path. Same records, same traces, same order.
+    import hil.runner
+    from hil.campaign.execute import run_specs
+    from hil.runner import run_scenario
+    from hil.trace import Trace
+
+    batches: list[int] = []
+    real = hil.runner.run_native_batch
+
+    def counting(scenarios, out_dirs, **kw):  # type: ignore[no-untyped-def]
+        recs = real(scenarios, out_dirs, **kw)  # raising here would fall back: not counted
+        batches.append(len(recs))
+        return recs
+
+    monkeypatch.setattr(hil.runner, "run_native_batch", counting)
+
+    cap = ["duration=1", "lateral_disturbance:events.0.start=0.5"]
+    specs = expand(load_campaign("paper", [f"set={json.dumps(cap)}"]))
+
+    def single(scenario, **kw):  # type: ignore[no-untyped-def]
+        return run_scenario(scenario, **kw)
+
+    got = {}
+    for name, runner in (("batched", None), ("single", single)):
+        store = ResultStore(tmp_path / name)
+        recs = run_specs(specs, store, backend="native", mode="lockstep", runner=runner)
+        lines = (tmp_path / name / "runs.jsonl").read_text().splitlines()
+        assert [json.loads(ln)["run_id"] for ln in lines] == [s.run_id for s in specs]
+        got[name] = recs
+    assert batches == [len(specs)]
+    for a, b in zip(got["batched"], got["single"], strict=True):
+        assert (a.run_id, a.outcome, a.verdict.reasons) == (b.run_id, b.outcome, b.verdict.reasons)
+        assert a.metrics == b.metrics
+        assert a.trace_dir is not None and b.trace_dir is not None
+        ta, tb = Trace.load(a.trace_dir), Trace.load(b.trace_dir)
+        assert ta.digest() == tb.digest() and len(ta) > 0
+        assert ta.meta["loop"] == tb.meta["loop"]
