@@ -88,9 +88,49 @@ def _record_json(rec: object) -> str:
     )
 
 
+def _parse_seeds(text: str) -> list[int]:
+    """'1-64' or '3,5,9' (or both: '1-4,10') → the seeds, in order."""
+    out: list[int] = []
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        if sep:
+            a, b = int(lo), int(hi)
+            if b < a:
+                raise ValueError(f"--seeds: {part!r} is an empty range")
+            out += range(a, b + 1)
+        else:
+            out.append(int(lo))
+    return out
+
+
+def _cmd_run_seeds(args: argparse.Namespace) -> int:
+    """One scenario over many seeds, native lockstep, the loops batched."""
+    from hil.runner import _with_controller, run_native_batch
+    from hil.scenario import ScenarioError, load_scenario
+
+    try:
+        if args.backend != "native" or args.mode != "lockstep":
+            raise ValueError("--seeds batches native lockstep runs: use --backend native")
+        seeds = _parse_seeds(args.seeds)
+        base = _with_controller(
+            load_scenario(args.scenario, tuple(args.set or ())), args.controller
+        )
+        scs = [base.with_overrides([f"seed={s}"]) for s in seeds]
+        recs = run_native_batch(scs, [args.out] * len(scs), plots=not args.no_plots)
+    except (ScenarioError, ValueError, FileNotFoundError) as e:
+        print(f"hil run: {e}", file=sys.stderr)
+        return 2
+    for rec in recs:
+        print(_record_json(rec) if args.json else _summary(rec))
+    return max(EXIT_CODES.get(r.verdict.outcome.value, 2) for r in recs)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from hil.runner import run_scenario
     from hil.scenario import ScenarioError
+
+    if args.seeds is not None:
+        return _cmd_run_seeds(args)
 
     try:
         rec = run_scenario(
@@ -140,6 +180,12 @@ def _add_run_cli(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     run.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
     run.add_argument("--controller", help="firmware controller name (overrides the scenario)")
     run.add_argument("--seed", type=int, help="seed (overrides the scenario)")
+    run.add_argument(
+        "--seeds",
+        metavar="LIST",
+        help="one run per seed ('1-64', '3,5,9'): native lockstep, the loops batched",
+    )
+    run.add_argument("--no-plots", action="store_true", help="with --seeds: no plots per run")
     run.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="dotted.key=value override"
     )

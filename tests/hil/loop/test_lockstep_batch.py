@@ -166,3 +166,32 @@ def test_exact_ops_make_the_batch_plant_the_scalar_plant() -> None:
         st = b.step(np.full(3, lean), drive)
         rows.append(np.stack([st.theta, st.phi_dot, st.x_dot]))
     assert np.array(rows).transpose(2, 0, 1).tobytes() == np.array(scalar).tobytes()
+
+
+def test_hil_run_seeds_batches_native_runs_each_its_single_run(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from hil.cli import main
+    from hil.runner import run_scenario
+    from hil.trace import Trace
+
+    out = str(tmp_path / "b")
+    argv = ["run", "balance", "--backend", "native", "--seeds", "4-5,9", "--controller", "pid",
+            "--set", "duration=0.5", "--no-plots", "--json", "--out", out]  # fmt: skip
+    rc = main(argv)
+    rows = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
+    assert [r["seed"] for r in rows] == [4, 5, 9]
+    assert rc == max({"passed": 0, "failed": 1}[r["verdict"]] for r in rows)
+    for r in rows:
+        one = run_scenario(
+            "balance",
+            backend="native",
+            controller="pid",
+            seed=r["seed"],
+            overrides=("duration=0.5",),
+            out_dir=tmp_path / "s",
+            plots=False,
+        )
+        assert one.metrics == r["metrics"]
+        assert one.trace_dir is not None
+        assert Trace.load(one.trace_dir).digest() == Trace.load(r["trace"]).digest()
