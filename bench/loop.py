@@ -2,12 +2,16 @@
 
 - lockstep speed (simulated s per wall s) for `virtual` and `native` (goal ≥ 5× and
   ≥ 500×), through `run_lockstep`;
+- batched native lockstep (`run_lockstep_batch`, N seeds of `balance` in one loop):
+  aggregate speed (all runs' simulated s per wall s), per-run speed and µs per run-tick,
+  for each N of `--batch`;
 - real-time tick lateness p50/p99/p99.9/max and round trip p50/p99 through the virtual
   Mega's pty, with the scheduling mode that actually ran (goal: lateness p99 ≤ 20 µs,
   no missed period on an idle host);
 - `--modes`: bare tick lateness of each scheduling mode (no I/O), to choose the default.
 
 Usage: .venv/bin/python bench/loop.py [--seconds 5] [--controller pid] [--modes]
+       [--batch 64,256,512] [--batch-seconds 2] [--only-native]
 """
 
 from __future__ import annotations
@@ -53,6 +57,35 @@ def lockstep(backend: str, seconds: float, controller: str) -> dict:
         "wall_s": round(wall, 3),
         "speed_x": round(sim / wall, 2),
         "error": res.error,
+    }
+
+
+def lockstep_batch(n: int, seconds: float, controller: str) -> dict:
+    from hil.loop.lockstep_batch import NativeBatch, batch_plant, run_lockstep_batch
+
+    base = load_scenario("balance")
+    ticks = round(seconds / base.dt)
+    scs = [base.with_overrides([f"seed={s}"]) for s in range(1, n + 1)]
+    cfg = RigConfig.from_scenario(base, controller=controller)
+    with NativeBatch(n) as b:
+        for rig in b.rigs:
+            rig.configure(cfg)
+        plant = batch_plant(scs)
+        t0 = time.perf_counter()
+        res = run_lockstep_batch(b, plant, ticks, stop_on_fall=False)
+        wall = time.perf_counter() - t0
+    sim = sum(len(r.builder) for r in res) * base.dt
+    return {
+        "bench": "lockstep_batch_speed",
+        "backend": "native",
+        "controller": controller,
+        "n": n,
+        "sim_s_per_run": ticks * base.dt,
+        "wall_s": round(wall, 3),
+        "speed_x": round(sim / wall, 1),
+        "per_run_speed_x": round(sim / wall / n, 2),
+        "us_per_run_tick": round(wall / (ticks * n) * 1e6, 2),
+        "errors": sum(r.error is not None for r in res),
     }
 
 
@@ -123,13 +156,20 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--controller", default="pid")
     ap.add_argument("--modes", action="store_true")
+    ap.add_argument("--batch", default="64,256,512", help="batch sizes N ('' for none)")
+    ap.add_argument("--batch-seconds", type=float, default=2.0)
+    ap.add_argument("--only-native", action="store_true", help="native figures only")
     a = ap.parse_args()
     if a.modes:
         for line in modes(a.seconds):
             print(json.dumps(line), flush=True)
         return 0
-    for backend in ("native", "virtual"):
-        print(json.dumps(lockstep(backend, a.seconds, a.controller)), flush=True)
+    print(json.dumps(lockstep("native", a.seconds, a.controller)), flush=True)
+    for n in [int(x) for x in a.batch.split(",") if x.strip()]:
+        print(json.dumps(lockstep_batch(n, a.batch_seconds, a.controller)), flush=True)
+    if a.only_native:
+        return 0
+    print(json.dumps(lockstep("virtual", a.seconds, a.controller)), flush=True)
     print(json.dumps(realtime(a.seconds, a.controller)), flush=True)
     return 0
 

@@ -12,7 +12,7 @@ import csv
 import hashlib
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -274,6 +274,22 @@ class TraceBuilder:
                 raise TraceError(f"column {name!r}: length {len(col)} differs from 't' ({n})")
             part[name] = col
         self._n += n
+
+    @classmethod
+    def split_columns(
+        cls, columns: Mapping[str, np.ndarray], lengths: Sequence[int]
+    ) -> list[TraceBuilder]:
+        """One builder per run of runs stored side by side: `columns[name][k, j]` is tick
+        k of run j, which has `lengths[j]` ticks (the batched lockstep loop's layout).
+        Each column is transposed once, so every run's rows are copied contiguously."""
+        builders = [cls(capacity=max(int(n), 1)) for n in lengths]
+        for name in COLUMN_NAMES:
+            by_run = np.ascontiguousarray(columns[name].T)
+            for j, (b, n) in enumerate(zip(builders, lengths, strict=True)):
+                b._buf[name][:n] = by_run[j, :n]
+        for b, n in zip(builders, lengths, strict=True):
+            b._n = int(n)
+        return builders
 
     def append(self, **values: Any) -> None:
         """One tick by column name; columns not given take their documented fill value."""

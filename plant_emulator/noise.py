@@ -39,9 +39,15 @@ class NoiseBlocks:
     def next(self) -> np.ndarray:
         """The samples of this tick, one per scenario."""
         if self._pos == BLOCK:
-            for j, g in enumerate(self._gens):
-                if g is not None:
-                    self._buf[:, j] = g.standard_normal(BLOCK)
+            if self._any:
+                # Fill scenario-major (contiguous rows), then transpose once: writing
+                # each scenario's block down a column of the (BLOCK, N) buffer strides
+                # N·8 bytes per sample, a cache miss each for large batches.
+                rows = np.zeros((len(self._gens), BLOCK))
+                for j, g in enumerate(self._gens):
+                    if g is not None:
+                        rows[j] = g.standard_normal(BLOCK)
+                self._buf = np.ascontiguousarray(rows.T)
             self._pos = 0
         row = self._buf[self._pos]
         self._pos += 1

@@ -284,7 +284,7 @@ def run_lockstep_batch(
                 theta_ref=tr if callable(tr) else None,
                 inj=Injector(injs[j]),
                 link=link,
-                res=LoopResult(TraceBuilder(capacity=max(tks[j], 1))),
+                res=LoopResult(TraceBuilder(capacity=1)),  # filled at the end
                 faults=[],
             )
         )
@@ -470,22 +470,24 @@ def run_lockstep_batch(
             progress(k + 1, ntk)
 
     results = []
+    builders = TraceBuilder.split_columns(cols, [r.n for r in runs])
+    del cols
     for j, r in enumerate(runs):
         results.append(r.res)
         if not act[j] or (r.res.error is not None and r.res.error.startswith("before the run")):
             continue
+        r.res.builder = builders[j]
         r.link.fw_rx_error_reports += int(fast_rx[j])
         r.link.decoder.frames += int(fast_frames[j])
-        _close_run(r, j, cols)
+        _close_run(r)
     if progress is not None:
         progress(max((r.n for r in runs), default=0), ntk)
     return results
 
 
-def _close_run(r: _Run, j: int, cols: dict[str, np.ndarray]) -> None:
-    """Trace rows, disarm and meta of a finished run, as run_lockstep ends."""
+def _close_run(r: _Run) -> None:
+    """Disarm and meta of a finished run, as run_lockstep ends."""
     res = r.res
-    res.builder.extend_columns({name: a[: r.n, j] for name, a in cols.items()})
     if res.error is None:
         try:
             r.rig.disarm()
