@@ -45,9 +45,9 @@ def lockstep(backend: str, seconds: float, controller: str) -> dict:
     with make_rig(backend, "lockstep") as rig:
         rig.configure(RigConfig.from_scenario(sc, controller=controller))
         plant = sc.make_plant()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_lockstep(rig, plant, ticks, stop_on_fall=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim = len(res.builder) * sc.dt
     return {
         "bench": "lockstep_speed",
@@ -56,6 +56,9 @@ def lockstep(backend: str, seconds: float, controller: str) -> dict:
         "sim_s": sim,
         "wall_s": round(wall, 3),
         "speed_x": round(sim / wall, 2),
+        # CPU time of this process: on a shared host, the speed the loop itself reaches.
+        "cpu_speed_x": round(sim / cpu, 2),
+        "load_avg": os.getloadavg()[0],
         "error": res.error,
     }
 
@@ -71,9 +74,9 @@ def lockstep_batch(n: int, seconds: float, controller: str) -> dict:
         for rig in b.rigs:
             rig.configure(cfg)
         plant = batch_plant(scs)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_lockstep_batch(b, plant, ticks, stop_on_fall=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim = sum(len(r.builder) for r in res) * base.dt
     return {
         "bench": "lockstep_batch_speed",
@@ -85,6 +88,8 @@ def lockstep_batch(n: int, seconds: float, controller: str) -> dict:
         "speed_x": round(sim / wall, 1),
         "per_run_speed_x": round(sim / wall / n, 2),
         "us_per_run_tick": round(wall / (ticks * n) * 1e6, 2),
+        "cpu_speed_x": round(sim / cpu, 1),
+        "load_avg": os.getloadavg()[0],
         "errors": sum(r.error is not None for r in res),
     }
 

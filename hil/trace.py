@@ -277,19 +277,19 @@ class TraceBuilder:
 
     @classmethod
     def split_columns(
-        cls, columns: Mapping[str, np.ndarray], lengths: Sequence[int]
+        cls, columns: dict[str, np.ndarray], lengths: Sequence[int]
     ) -> list[TraceBuilder]:
         """One builder per run of runs stored side by side: `columns[name][k, j]` is tick
         k of run j, which has `lengths[j]` ticks (the batched lockstep loop's layout).
-        Each column is transposed once, so every run's rows are copied contiguously."""
-        builders = [cls(capacity=max(int(n), 1)) for n in lengths]
+        Each column is transposed once (and dropped from `columns`, so the batch is not
+        held twice); the builders hold row slices of the result, no per-row copy."""
+        by_run: dict[str, np.ndarray] = {}
         for name in COLUMN_NAMES:
-            by_run = np.ascontiguousarray(columns[name].T)
-            for j, (b, n) in enumerate(zip(builders, lengths, strict=True)):
-                b._buf[name][:n] = by_run[j, :n]
-        for b, n in zip(builders, lengths, strict=True):
-            b._n = int(n)
-        return builders
+            by_run[name] = np.ascontiguousarray(columns.pop(name).T)
+        return [
+            _ColumnsBuilder({name: a[j, : int(n)] for name, a in by_run.items()}, int(n))
+            for j, n in enumerate(lengths)
+        ]
 
     def append(self, **values: Any) -> None:
         """One tick by column name; columns not given take their documented fill value."""
@@ -307,6 +307,36 @@ class TraceBuilder:
         merged = {**self.meta, **(meta or {})}
         part = self._buf[: self._n]
         return Trace({n: part[n].copy() for n in COLUMN_NAMES}, merged)
+
+
+class _ColumnsBuilder(TraceBuilder):
+    """A builder over finished columns (`TraceBuilder.split_columns`): `build` copies
+    them into the Trace; appending first moves them into a row buffer."""
+
+    def __init__(self, columns: dict[str, np.ndarray], n: int) -> None:
+        self._cols: dict[str, np.ndarray] | None = columns
+        self._n = n
+        self.meta = {}
+
+    def _rows(self) -> None:
+        if self._cols is not None:
+            cols, self._cols = self._cols, None
+            self._buf = np.empty(max(self._n, 1), dtype=_ROW_DTYPE)
+            for name in COLUMN_NAMES:
+                self._buf[name][: self._n] = cols[name]
+
+    def append_row(self, row: tuple[Any, ...]) -> None:
+        self._rows()
+        super().append_row(row)
+
+    def extend_columns(self, columns: Mapping[str, Any]) -> None:
+        self._rows()
+        super().extend_columns(columns)
+
+    def build(self, meta: Mapping[str, Any] | None = None) -> Trace:
+        if self._cols is None:
+            return super().build(meta)
+        return Trace(self._cols, {**self.meta, **(meta or {})})
 
 
 # -- MCAP -----------------------------------------------------------------------------------
