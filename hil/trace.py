@@ -277,19 +277,27 @@ class TraceBuilder:
 
     @classmethod
     def split_columns(
-        cls, columns: dict[str, np.ndarray], lengths: Sequence[int]
+        cls,
+        columns: dict[str, np.ndarray],
+        lengths: Sequence[int],
+        common: Mapping[str, np.ndarray] | None = None,
     ) -> list[TraceBuilder]:
         """One builder per run of runs stored side by side: `columns[name][k, j]` is tick
-        k of run j, which has `lengths[j]` ticks (the batched lockstep loop's layout).
-        Each column is transposed once (and dropped from `columns`, so the batch is not
-        held twice); the builders hold row slices of the result, no per-row copy."""
+        k of run j, which has `lengths[j]` ticks (the batched lockstep loop's layout);
+        `common[name][k]`: a column the same for every run. Each column is transposed
+        once (and dropped from `columns`, so the batch is not held twice); the builders
+        hold slices of the result, no per-row copy."""
+        shared = dict(common or {})
         by_run: dict[str, np.ndarray] = {}
         for name in COLUMN_NAMES:
-            by_run[name] = np.ascontiguousarray(columns.pop(name).T)
-        return [
-            _ColumnsBuilder({name: a[j, : int(n)] for name, a in by_run.items()}, int(n))
-            for j, n in enumerate(lengths)
-        ]
+            if name not in shared:
+                by_run[name] = np.ascontiguousarray(columns.pop(name).T)
+        out: list[TraceBuilder] = []
+        for j, n in enumerate(int(x) for x in lengths):
+            cols = {name: a[:n] for name, a in shared.items()}
+            cols.update({name: a[j, :n] for name, a in by_run.items()})
+            out.append(_ColumnsBuilder(cols, n))
+        return out
 
     def append(self, **values: Any) -> None:
         """One tick by column name; columns not given take their documented fill value."""

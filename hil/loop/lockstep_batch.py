@@ -47,7 +47,7 @@ from hil.loop.common import (
 )
 from hil.loop.lockstep import LoopResult, _fault_name
 from hil.protocol import SENSOR_X_REF_VALID, Ack, Actuator, Fault, Hello, Status
-from hil.trace import COLUMNS, TraceBuilder
+from hil.trace import COLUMNS, SPECS, TraceBuilder
 from plant_emulator import BatchPlant, SensorReadings
 from plant_emulator.core import ARRAY, _Ops
 
@@ -58,6 +58,8 @@ Progress = Callable[[int, int], None]
 RefFn = Callable[[float], float]
 
 _RX_ERROR = int(Status.RX_ERROR)
+# Columns the native back-end cannot measure: their fill value in every row.
+_UNMEASURED = ("fw_cycles", "lateness", "rtt")
 _FAST, _SLOW = 1, 2  # kind[j]: one ACTUATOR decoded in C / bytes left for the host decoder
 
 
@@ -316,7 +318,15 @@ def run_lockstep_batch(
     done = [j for j in range(n) if not alive[j]]
 
     ntk = max(tks, default=0)
-    cols = {c.name: np.full((max(ntk, 1), n), c.fill, dtype=c.dtype) for c in COLUMNS}
+    # Tick-major (ticks, runs) columns, written whole each tick (rows a run never
+    # reached are never read); the same-for-all columns are one (ticks,) array each.
+    nrow = max(ntk, 1)
+    common = {
+        "t": np.arange(nrow) * dt,
+        "seq": (np.arange(nrow, dtype=np.int64) + 1) % SEQ_MOD,
+        **{name: np.full(nrow, SPECS[name].fill, SPECS[name].dtype) for name in _UNMEASURED},
+    }
+    cols = {c.name: np.empty((nrow, n), dtype=c.dtype) for c in COLUMNS if c.name not in common}
     has_x = np.array([r.x_ref is not None for r in runs])
     io["flags"][:] = np.where(has_x, SENSOR_X_REF_VALID, 0)
     inj_runs = [j for j, r in enumerate(runs) if r.inj.spec.active]
@@ -436,9 +446,8 @@ def run_lockstep_batch(
         hold_drive = np.where(got, np.clip(new_drive, -PWM_MAX, PWM_MAX) / PWM_MAX, hold_drive)
         hold_tau = np.where(got, new_tau, hold_tau)
 
+        assert t == common["t"][k]  # k·dt, as the plant's clock
         row = {
-            "t": t,
-            "seq": seq,
             "theta": start.theta,
             "theta_dot": start.theta_dot,
             "phi_dot": start.phi_dot,
@@ -470,7 +479,7 @@ def run_lockstep_batch(
             progress(k + 1, ntk)
 
     results = []
-    builders = TraceBuilder.split_columns(cols, [r.n for r in runs])
+    builders = TraceBuilder.split_columns(cols, [r.n for r in runs], common)
     del cols
     for j, r in enumerate(runs):
         results.append(r.res)
