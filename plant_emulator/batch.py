@@ -273,7 +273,7 @@ class BatchPlant:
                 f, th, thd, phd, i, x, xd, V, Vd, tau, ks, fallen, h, c, m
             )
             if rig:
-                _, _, lim, dlim = core.rig_outputs(phd, i, xd, V, Vd, ks, c, m)
+                lim, dlim = core.limit_flags(phd, i, xd, V, Vd, ks, c, m)
                 cur_lim = cur_lim | lim
                 drive_sat = drive_sat | dlim
             else:

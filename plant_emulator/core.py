@@ -377,6 +377,14 @@ def rig_outputs(
     return i_eff, tau_F, at_lim, d_lim
 
 
+def limit_flags(
+    phd: Any, i: Any, xd: Any, V: Any, Vd: Any, ks: Any, c: Coeffs, m: _Ops
+) -> tuple[Any, Any]:
+    """`rig_outputs`' two flags alone (same expressions), for the sub-step loop."""
+    i_raw = m.where(c.has_L, i, qs_current(V, phd, ks, c)) * c.bridge
+    return m.abs(i_raw) >= c.Imax, m.abs(drive_current(Vd, xd, c)) >= c.d_Imax
+
+
 def sat_bits(duty_sat: Any, cur_lim: Any, phd: Any, drive_sat: Any, c: Coeffs, m: _Ops) -> Any:
     speed = m.abs(phd) >= c.speed_flag
     return (

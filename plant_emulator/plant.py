@@ -262,7 +262,7 @@ class Plant:
                 f, th, thd, phd, i, x, xd, V, Vd, tau, ks, fallen, h, c, FLOAT
             )
             if rig:
-                _, _, lim, dlim = core.rig_outputs(phd, i, xd, V, Vd, ks, c, FLOAT)
+                lim, dlim = core.limit_flags(phd, i, xd, V, Vd, ks, c, FLOAT)
                 cur_lim = cur_lim or lim
                 drive_sat = drive_sat or dlim
             else:
