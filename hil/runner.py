@@ -235,6 +235,9 @@ def _finish(
 # Bytes of trace a batch may hold at once (its runs' traces fill in memory together).
 _BATCH_TRACE_BYTES = 1 << 30
 _ROW_BYTES = 25 * 8
+# Below this many runs a batch is no faster than its runs one by one (the batch plant's
+# numpy cost per tick is ~0.4 ms whatever N; a single run's whole tick is ~35 µs).
+NATIVE_MIN_BATCH = 16
 
 
 def run_native_batch(
@@ -245,13 +248,15 @@ def run_native_batch(
     library: str | Path | None = None,
     plots: bool = True,
     max_batch: int = 256,
+    min_batch: int | None = None,
     progress: Progress | None = None,
 ) -> list[RunRecord]:
     """`run_scenario(scenarios[j], backend="native", out_dir=out_dirs[j], ...)` for every
     j, the lockstep loops batched (`hil.loop.lockstep_batch`: one loop for runs sharing
-    plant variant, dt and substeps, at most `max_batch` at once). Each run's trace,
-    metrics and verdict are those of its single run; records come back in input order.
-    `progress(done, total)` counts finished runs."""
+    plant variant, dt and substeps, at most `max_batch` at once; a group of fewer than
+    `min_batch` (default NATIVE_MIN_BATCH) runs one by one, which is faster there).
+    Each run's trace, metrics and verdict are those of its single run; records come
+    back in input order. `progress(done, total)` counts finished runs."""
     from hil.loop.lockstep_batch import NativeBatch, batch_plant, run_lockstep_batch
 
     n = len(scenarios)
@@ -280,8 +285,22 @@ def run_native_batch(
         if cur:
             chunks.append(cur)
 
+    least = NATIVE_MIN_BATCH if min_batch is None else min_batch
     out: dict[int, RunRecord] = {}
     for chunk in chunks:
+        if len(chunk) < least:
+            for j in chunk:
+                out[j] = run_scenario(
+                    preps[j][0],
+                    backend="native",
+                    out_dir=out_dirs[j],
+                    fault_injection=injs[j],
+                    rig_options={"library": library} if library is not None else None,
+                    plots=plots,
+                )
+                if progress is not None:
+                    progress(len(out), n)
+            continue
         wall0 = time.monotonic()
         errors: dict[int, str | None] = dict.fromkeys(chunk)
         traces: dict[int, Trace | None] = dict.fromkeys(chunk)

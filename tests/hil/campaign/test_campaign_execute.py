@@ -63,20 +63,21 @@ def test_store_writes_each_run_as_it_lands(tmp_path):
 def test_native_lockstep_campaign_runs_batched_each_run_as_its_single_run(tmp_path, monkeypatch):
     # run_specs batches native lockstep runs (hil.loop.lockstep_batch); a custom runner
     # takes the one-run-at-a-time path. Same records, same traces, same order.
+    import hil.loop.lockstep_batch as lb
     import hil.runner
     from hil.campaign.execute import run_specs
     from hil.runner import run_scenario
     from hil.trace import Trace
 
     batches: list[int] = []
-    real = hil.runner.run_native_batch
+    real = lb.run_lockstep_batch
 
-    def counting(scenarios, out_dirs, **kw):  # type: ignore[no-untyped-def]
-        recs = real(scenarios, out_dirs, **kw)  # raising here would fall back: not counted
-        batches.append(len(recs))
-        return recs
+    def counting(batch, *a, **kw):  # type: ignore[no-untyped-def]
+        batches.append(batch.n)
+        return real(batch, *a, **kw)
 
-    monkeypatch.setattr(hil.runner, "run_native_batch", counting)
+    monkeypatch.setattr(lb, "run_lockstep_batch", counting)
+    monkeypatch.setattr(hil.runner, "NATIVE_MIN_BATCH", 2)  # 15 runs: batch them anyway
 
     cap = ["duration=1", "lateral_disturbance:events.0.start=0.5"]
     specs = expand(load_campaign("paper", [f"set={json.dumps(cap)}"]))
@@ -91,7 +92,7 @@ def test_native_lockstep_campaign_runs_batched_each_run_as_its_single_run(tmp_pa
         lines = (tmp_path / name / "runs.jsonl").read_text().splitlines()
         assert [json.loads(ln)["run_id"] for ln in lines] == [s.run_id for s in specs]
         got[name] = recs
-    assert batches == [len(specs)]
+    assert sum(batches) == len(specs) and min(batches) >= 2, batches
     for a, b in zip(got["batched"], got["single"], strict=True):
         assert (a.run_id, a.outcome, a.verdict.reasons) == (b.run_id, b.outcome, b.verdict.reasons)
         assert a.metrics == b.metrics

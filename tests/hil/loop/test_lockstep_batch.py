@@ -168,19 +168,33 @@ def test_exact_ops_make_the_batch_plant_the_scalar_plant() -> None:
     assert np.array(rows).transpose(2, 0, 1).tobytes() == np.array(scalar).tobytes()
 
 
-def test_hil_run_seeds_batches_native_runs_each_its_single_run(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_hil_run_seeds_batches_native_runs_each_its_single_run(
+    tmp_path, capsys, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
     import json
 
+    import hil.loop.lockstep_batch as lb
+    import hil.runner
     from hil.cli import main
     from hil.runner import run_scenario
     from hil.trace import Trace
+
+    batches: list[int] = []
+    real = lb.run_lockstep_batch
+
+    def counting(batch, *a, **kw):  # type: ignore[no-untyped-def]
+        batches.append(batch.n)
+        return real(batch, *a, **kw)
+
+    monkeypatch.setattr(lb, "run_lockstep_batch", counting)
+    monkeypatch.setattr(hil.runner, "NATIVE_MIN_BATCH", 2)
 
     out = str(tmp_path / "b")
     argv = ["run", "balance", "--backend", "native", "--seeds", "4-5,9", "--controller", "pid",
             "--set", "duration=0.5", "--no-plots", "--json", "--out", out]  # fmt: skip
     rc = main(argv)
     rows = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
-    assert [r["seed"] for r in rows] == [4, 5, 9]
+    assert [r["seed"] for r in rows] == [4, 5, 9] and batches == [3]
     assert rc == max({"passed": 0, "failed": 1}[r["verdict"]] for r in rows)
     for r in rows:
         one = run_scenario(
