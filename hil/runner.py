@@ -232,9 +232,10 @@ def _finish(
     )
 
 
-# Bytes of trace a batch may hold at once (its runs' traces fill in memory together).
-_BATCH_TRACE_BYTES = 1 << 30
-_ROW_BYTES = 25 * 8
+# Bytes of trace a batch may hold at once: its runs' columns fill in memory together
+# (then briefly twice, as the finished traces are copied out).
+_BATCH_TRACE_BYTES = 512 << 20
+_ROW_BYTES = 20 * 8  # the per-run columns of a tick (hil.loop.lockstep_batch)
 # Below this many runs a batch is no faster than its runs one by one (the batch plant's
 # numpy cost per tick is ~0.4 ms whatever N; a single run's whole tick is ~35 µs).
 NATIVE_MIN_BATCH = 16
@@ -247,7 +248,7 @@ def run_native_batch(
     fault_injections: Sequence[FaultInjection | None] | None = None,
     library: str | Path | None = None,
     plots: bool = True,
-    max_batch: int = 256,
+    max_batch: int = 512,
     min_batch: int | None = None,
     progress: Progress | None = None,
 ) -> list[RunRecord]:

@@ -71,7 +71,7 @@ def _run_one(
 
 
 # Native lockstep runs of one campaign share batched loops (hil.loop.lockstep_batch).
-NATIVE_BATCH_MAX = 256
+NATIVE_BATCH_MAX = 512
 
 
 def _run_native_chunk(
