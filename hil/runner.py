@@ -274,17 +274,13 @@ def run_native_batch(
         groups.setdefault((sc.plant.variant, p.dt, p.substeps), []).append(j)
     chunks: list[list[int]] = []
     for idx in groups.values():
-        cur: list[int] = []
-        for j in idx:
-            ticks = max([preps[i][0].ticks for i in cur] + [preps[j][0].ticks])
-            if cur and (
-                len(cur) >= max_batch or ticks * (len(cur) + 1) * _ROW_BYTES > _BATCH_TRACE_BYTES
-            ):
-                chunks.append(cur)
-                cur = []
-            cur.append(j)
-        if cur:
-            chunks.append(cur)
+        # As few batches as the size and memory bounds allow, of even sizes (a tail of
+        # a few runs would lose the batch's speed).
+        ticks = max(preps[j][0].ticks for j in idx)
+        most = max(1, min(max_batch, _BATCH_TRACE_BYTES // max(ticks * _ROW_BYTES, 1)))
+        parts = -(-len(idx) // most)
+        size = -(-len(idx) // parts)
+        chunks += [idx[i : i + size] for i in range(0, len(idx), size)]
 
     least = NATIVE_MIN_BATCH if min_batch is None else min_batch
     out: dict[int, RunRecord] = {}
