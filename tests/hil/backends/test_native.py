@@ -55,3 +55,22 @@ def test_rig_config_validation_names_the_field() -> None:
         RigConfig(controller="pid", controller_id=0, lean_limit=3.0)
     with pytest.raises(ValueError, match=r"params\.0"):
         RigConfig(controller="pid", controller_id=0, params=((300, 1.0),))
+
+
+def test_rigs_in_one_batch_buffer_are_independent_runtimes() -> None:
+    # NativeBatch lays its rigs out in one buffer: each still a runtime of its own.
+    from hil.loop.lockstep_batch import NativeBatch
+
+    with NativeBatch(3) as b:
+        assert [r.hello is not None for r in b.rigs] == [True] * 3
+        b.rigs[1].arm()
+        seqs = []
+        for j, r in enumerate(b.rigs):
+            _, frame = sensor_frame(10 + j, SensorReadings(0, 0, 0, 0))
+            got = r.period([frame]).received
+            seqs.append([m.msg.seq for m in got if isinstance(m.msg, Actuator)])
+        assert seqs == [[10], [11], [12]]
+        # Only the armed one reports ARMED.
+        _, frame = sensor_frame(20, SensorReadings(0, 0, 0, 0))
+        st = [r.period([frame]).received[-1].msg.status for r in b.rigs]
+        assert [bool(s & Status.ARMED) for s in st] == [False, True, False]
