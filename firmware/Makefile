@@ -7,6 +7,7 @@ MCU      := atmega2560
 F_CPU    := 16000000UL
 
 CONTROL_SRC := $(wildcard control/*.c)
+CONTROL_ASM := $(wildcard control/*.S)   # AVR implementations of C kernels (AVR image only)
 PROTO_SRC   := $(wildcard protocol/*.c)
 RUNTIME_SRC := $(wildcard runtime/*.c)   # hardware-free firmware logic (safety, conversion, dispatch)
 HAL_SRC     := $(wildcard hal/*.c)       # AVR registers only: main, UART, timers, PWM, I2C/SPI, watchdog
@@ -15,7 +16,7 @@ CTEST_SRC   := $(wildcard ../tests/firmware/test_*.c)
 
 # Build id: git commit (+dirty) and a hash of the firmware sources, so a HELLO
 # names exactly what was flashed.
-SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
+SRC_HASH := $(shell cat $(sort $(CONTROL_SRC) $(CONTROL_ASM) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC) $(wildcard */*.h)) 2>/dev/null | sha1sum | cut -c1-8)
 GIT_REV  := $(shell git rev-parse --short=8 HEAD 2>/dev/null || echo nogit)
 BUILD_ID ?= $(GIT_REV)-$(SRC_HASH)
 
@@ -23,6 +24,9 @@ COMMON_WARN := -Wall -Wextra -Werror -Wno-unused-parameter
 AVR_CC      := avr-gcc
 AVR_CFLAGS  := -std=c11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 $(COMMON_WARN) \
                -ffunction-sections -fdata-sections -fstack-usage -I. -DBUILD_ID='"$(BUILD_ID)"'
+# Extra defines for a variant image, e.g. the profile build of bench/firmware_cycles.py:
+# make BUILD=build/prof BUILD_ID=prof AVR_DEFS=-DRT_PROFILE build/prof/bicycle_fw.elf
+AVR_CFLAGS  += $(AVR_DEFS)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections -Wl,-Map=$(BUILD)/avr/bicycle_fw.map -lm
 
 HOST_CC     := cc
@@ -33,13 +37,21 @@ HOST_CFLAGS := -std=c11 -O2 -g $(COMMON_WARN) -fPIC -I. -DHOST_BUILD -DBUILD_ID=
 all: avr host sim
 
 # ---- AVR image --------------------------------------------------------------
-AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC))
+AVR_OBJ := $(patsubst %.c,$(BUILD)/avr/%.o,$(CONTROL_SRC) $(PROTO_SRC) $(RUNTIME_SRC) $(HAL_SRC)) \
+           $(patsubst %.S,$(BUILD)/avr/%_S.o,$(CONTROL_ASM))
 
 avr: $(if $(HAL_SRC),$(BUILD)/bicycle_fw.elf $(BUILD)/bicycle_fw.hex)
 
 $(BUILD)/avr/%.o: %.c $(wildcard */*.h)
 	@mkdir -p $(dir $@)
 	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
+
+# An assembly file's stack frames come from a hand-written <name>.su next to it (gcc's
+# -fstack-usage format; the assembler has no such output): the stack estimate reads it.
+$(BUILD)/avr/%_S.o: %.S $(wildcard control/*.su)
+	@mkdir -p $(dir $@)
+	$(AVR_CC) -mmcu=$(MCU) -c $< -o $@
+	@if [ -f $*.su ]; then cp $*.su $(BUILD)/avr/$*_S.su; fi
 
 $(BUILD)/bicycle_fw.elf: $(AVR_OBJ)
 	$(AVR_CC) $(AVR_OBJ) $(AVR_LDFLAGS) -o $@
@@ -89,7 +101,11 @@ test: $(CTEST_BIN) $(ASAN_BIN)
 
 # ---- simavr harness ("virtual Mega") ----------------------------------------
 SIM_CFLAGS := -std=gnu11 -O2 -g -Wall -Wextra $(shell pkg-config --cflags simavr 2>/dev/null) -I/usr/include/simavr
-SIM_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lelf -lutil -lpthread
+# libsimavr linked statically when libsimavr-dev ships the archive: the core's calls
+# (one avr_run_one and its IO watches per instruction) then skip the PLT, ~14 % of the
+# harness's time (docs/virtual_mega.md). No -march=native: CI machines differ.
+SIM_LIBDIR := $(shell pkg-config --variable=libdir simavr 2>/dev/null || echo /usr/lib)
+SIM_LIBS   := $(if $(wildcard $(SIM_LIBDIR)/libsimavr.a),$(SIM_LIBDIR)/libsimavr.a -lz,$(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr)) -lelf -lutil -lpthread
 
 # Tiny AVR programs that exercise the harness (tests/firmware/sim/).
 FIXTURE_SRC := $(wildcard ../tests/firmware/sim/fixtures/*.c)

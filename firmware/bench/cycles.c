@@ -10,6 +10,7 @@
 #include <avr/io.h>
 #include <avr/sleep.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "control/controller.h"
 #include "control/fx.h"
@@ -74,6 +75,16 @@ static volatile float sink; /* keeps the result alive */
 extern volatile uint16_t rb_prof[8];
 #endif
 
+/* Adaptation slot of a pending mask: q m v r, n (none), and for amortise 3 the first
+ * halves v r (gradients) and the second halves V R (the update) of the split slots. */
+#define RB_SLOTS 7
+static const char slot_name[RB_SLOTS] = {'q', 'm', 'v', 'r', 'n', 'V', 'R'};
+static uint8_t rb_slot(uint8_t pend)
+{
+    if (pend & 0x20u) return pend & 4u ? 5 : 6;
+    return (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+}
+
 static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value,
                 int8_t set_index2, float set_value2)
 {
@@ -83,7 +94,7 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
     lcg = 12345u;
 #ifdef RB_PROFILE
     /* per adaptation slot (the pending mask's lowest bit: q, m, v, r) */
-    uint16_t pmax[5][7] = {{0}};
+    uint16_t pmax[RB_SLOTS][7] = {{0}};
 #endif
     for (uint16_t n = 0; n < STEPS; ++n) {
         ctl_meas_t m;
@@ -97,8 +108,7 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
         float tau = ctl_step(&ctl, &m);
         uint16_t t1 = TCNT1;
 #ifdef RB_PROFILE
-        uint8_t pend = ctl.u.ribtc.pending;
-        uint8_t slot = (uint8_t)(pend & 1u ? 0 : pend & 2u ? 1 : pend & 4u ? 2 : pend & 8u ? 3 : 4);
+        uint8_t slot = rb_slot(ctl.u.ribtc.pending);
 #endif
         ctl_adapt(&ctl);
         uint16_t t2 = TCNT1;
@@ -131,11 +141,11 @@ static void run(const char *name, ctl_id_t id, int8_t set_index, float set_value
 #ifdef RB_PROFILE
     /* "<run>_phase<i>" over all slots, "<run>_<slot>_phase<i>" per slot (q m v r,
      * "none" when the mask had no bit) */
-    static const char slot_name[5] = {'q', 'm', 'v', 'r', 'n'};
     if (id == CTL_RIBTC)
         for (uint8_t i = 0; i < 7; ++i) {
             uint16_t all = 0;
-            for (uint8_t s = 0; s < 5; ++s) {
+            for (uint8_t s = 0; s < RB_SLOTS; ++s) {
+                if (s >= 5 && ctl.u.ribtc.amortise != 3u) continue;
                 if (pmax[s][i] > all) all = pmax[s][i];
                 put_s(name);
                 put_c('_');
@@ -197,6 +207,160 @@ static void run_overhead(void)
     }
 }
 
+
+/* ---- RIBTC adaptation: AVR kernels (ribtc_avr.S) against the C path ------------------
+ * ribtc_adapt (asm update loops) and ribtc_adapt_c (the C definition) from the same
+ * state must leave the same bytes: over the bench's input sequence in every mode and
+ * set (each period's pending slot, the network as it learns), then over seeded random
+ * networks and forward-pass leftovers (any slot mask, rate and saturation). */
+#include <string.h>
+
+static ctl_t rb_chk_a, rb_chk_b;
+
+static uint16_t rb_chk_pair(void)
+{
+    rb_chk_b = rb_chk_a;
+    ribtc_adapt(&rb_chk_a.u.ribtc);
+    ribtc_adapt_c(&rb_chk_b.u.ribtc);
+    return memcmp(&rb_chk_a, &rb_chk_b, sizeof rb_chk_a) != 0;
+}
+
+static uint32_t rb_rnd_s = 4242u;
+static uint16_t rb_rnd(void)
+{
+    rb_rnd_s = rb_rnd_s * 1664525u + 1013904223u;
+    return (uint16_t)(rb_rnd_s >> 16);
+}
+/* uniform in [lo, hi] (int32, hi - lo < 2^31) */
+static int32_t rb_rnd_in(int32_t lo, int32_t hi)
+{
+    uint32_t span = (uint32_t)(hi - lo) + 1u;
+    uint32_t r = ((uint32_t)rb_rnd() << 16) | rb_rnd();
+    return lo + (int32_t)(span ? r % span : r);
+}
+
+static uint16_t check_rb_adapt_asm(void)
+{
+    uint16_t bad = 0;
+    /* 1. the bench's sequence: default (6-slot), simulation set, every period, 3-slot,
+     * 4-slot */
+    static const int8_t cfg[5][2] = {{-1, 0}, {8, 0}, {10, 0}, {10, 1}, {10, 2}};
+    for (uint8_t c = 0; c < 5; ++c) {
+        ctl_init(&rb_chk_a, CTL_RIBTC);
+        if (cfg[c][0] >= 0) ctl_set_param(&rb_chk_a, (uint8_t)cfg[c][0], (float)cfg[c][1]);
+        lcg = 12345u;
+        for (uint16_t n = 0; n < STEPS; ++n) {
+            ctl_meas_t m;
+            input(n, &m);
+            (void)ctl_step(&rb_chk_a, &m);
+            bad += rb_chk_pair();
+        }
+    }
+    /* 2. random states: parameters anywhere in their ranges (w = 1/v as the state
+     * keeps it), any forward-pass leftovers, any mask, e2 and learning rates over
+     * decades (every shift kind, the coarse clamp, the clamps of the ranges) */
+    for (uint16_t t = 0; t < 1600u; ++t) {
+        ctl_init(&rb_chk_a, CTL_RIBTC);
+        ctl_ribtc_t *p = &rb_chk_a.u.ribtc;
+        p->amortise = (uint8_t)(rb_rnd() % 3u);
+        if (rb_rnd() & 1u) p->v_floor = 0.02f + (float)(rb_rnd() & 1023u) * (0.98f / 1024.0f);
+        for (uint8_t i = 0; i < 4; ++i) p->mu[i] = (float)(1u << (rb_rnd() % 17u)) * 0.01f;
+        p->eps = (float)(1u << (rb_rnd() % 12u)) * 0.01f;
+        int32_t vlo = (int32_t)(p->v_floor * 8192.0f + 1.0f) << 16;
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k)
+            for (uint8_t j = 0; j < 3; ++j)
+                p->q[k][j] = rb_rnd_in(-(28l * 1024) << 16, (28l * 1024) << 16);
+        for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j) {
+            int32_t *m = &p->m[0][0], *v = &p->v[0][0], *r = &p->r[0][0];
+            m[j] = rb_rnd_in(-(3l * 8192) << 16, (3l * 8192) << 16);
+            /* v near the floor or the ceiling in a third of the cases */
+            uint16_t sel = rb_rnd() % 3u;
+            v[j] = sel == 0 ? vlo + (int32_t)rb_rnd() : sel == 1 ? (3l * 8192 << 16) - (int32_t)rb_rnd()
+                                                              : rb_rnd_in(vlo, 3l * 8192 << 16);
+            r[j] = rb_rnd_in(-(int32_t)26214 << 16, (int32_t)26214 << 16);
+            (&p->w[0][0])[j] = ribtc_recip_w(v[j]);
+            p->c_d[j] = (int16_t)rb_rnd();
+            p->c_bx[j] = (int16_t)rb_rnd();
+        }
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k) {
+            p->c_b[k] = (int16_t)(rb_rnd() & 0x7FFFu);
+            p->c_a[k] = (int16_t)rb_rnd();
+        }
+        /* scale of the gradients: small leftovers too, not only full-range ones */
+        uint8_t sh = (uint8_t)(rb_rnd() % 12u);
+        for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j) p->c_d[j] >>= sh;
+        for (uint8_t k = 0; k < CTL_RB_NF; ++k) p->c_a[k] >>= (sh >> 1);
+        int16_t e = (int16_t)rb_rnd();
+        p->c_e2 = (float)e * (float)(1ul << (rb_rnd() % 12u)) * (1.0f / 65536.0f);
+        p->c_yp = (int16_t)((int16_t)rb_rnd() >> (rb_rnd() % 12u));
+        p->pending = (uint8_t)(1u + rb_rnd() % 15u);
+        if (t >= 1000u) {
+            /* amortise 3: a split slot's first or second half, with any stored first
+             * half (rate of every shift kind, |M| < 2^13 unshifted as rb_rate makes it) */
+            static const uint8_t half[4] = {0x14, 0x24, 0x18, 0x28};
+            static const int8_t shk[5] = {24, 16, 8, 0, -2};
+            p->amortise = 3;
+            p->pending = half[rb_rnd() & 3u];
+            p->s_ok = (uint8_t)((rb_rnd() % 3u) << 2);
+            for (uint8_t j = 0; j < CTL_RB_NI * CTL_RB_NF; ++j)
+                p->s_g[j] = (int16_t)((int16_t)rb_rnd() >> sh);
+            p->s_rsh = shk[rb_rnd() % 5u];
+            p->s_rm = (int16_t)rb_rnd();
+            if (p->s_rsh == 0) p->s_rm = (int16_t)(p->s_rm >> 3);
+            p->s_n = ((uint32_t)rb_rnd() << 16 | rb_rnd()) >> (rb_rnd() % 24u);
+            p->s_e2 = p->c_e2;
+            p->s_yp = p->c_yp;
+        }
+        bad += rb_chk_pair();
+    }
+    return bad;
+}
+
+/* ---- RIBTC on replayed real-image measurements (replay_balance.h) ------------------
+ * The bench's synthetic sequence against what the law sees in a balance run: the
+ * adaptation's cost depends on e2 (rate shift kind) and on the network state (v, w).
+ * Rows "ribtc_replay", "_out", "_adapt" as run() prints them, plus "_adapt_<slot>"
+ * (q m v r) so the worst case of each slot is visible without the profile build. */
+#include "replay_balance.h"
+
+static void run_replay(const char *name, float amortise)
+{
+    ctl_init(&ctl, CTL_RIBTC);
+    ctl_set_param(&ctl, 10, amortise);
+    for (uint16_t n = 0; n < RB_REPLAY_N; ++n) {
+        ctl_meas_t m;
+        m.theta = (float)(int16_t)pgm_read_word(&rb_replay[n][0]) * (1.0f / 524288.0f);
+        m.theta_dot = (float)(int16_t)pgm_read_word(&rb_replay[n][1]) * (1.0f / 131072.0f);
+        m.theta_ref = 0.0f;
+        uint16_t t0 = TCNT1;
+        float tau = ctl_step(&ctl, &m);
+        uint16_t t1 = TCNT1;
+        uint8_t pend = ctl.u.ribtc.pending;
+        ctl_adapt(&ctl);
+        uint16_t t2 = TCNT1;
+        sink = tau;
+        uint8_t slot = rb_slot(pend);
+        put_s(name);
+        put_c(' ');
+        put_u((uint16_t)(t2 - t0));
+        put_c('\r');
+        put_s(name);
+        put_s("_out ");
+        put_u((uint16_t)(t1 - t0));
+        put_c('\r');
+        put_s(name);
+        put_s("_adapt ");
+        put_u((uint16_t)(t2 - t1));
+        put_c('\r');
+        put_s(name);
+        put_s("_adapt_");
+        put_c(slot_name[slot]);
+        put_c(' ');
+        put_u((uint16_t)(t2 - t1));
+        put_c('\r');
+    }
+}
+
 int main(void)
 {
     TCCR1A = 0;
@@ -247,6 +411,81 @@ int main(void)
         put_u(bad);
         put_c('\r');
     }
+    put_s("rb_adapt_mismatch ");
+    put_u(check_rb_adapt_asm());
+    put_c('\r');
+    {
+        /* RIBTC's assembly forward pass (ribtc_fwd_avr) against its C definition
+         * (ribtc_fwd_c), on the chip. (1) The whole step both ways over the bench's
+         * input sequence for every initial set and amortise mode: two controllers, one
+         * stepped by ribtc_step (assembly), one by ribtc_step_c (C), each followed by its
+         * adaptation; τ and every byte of the state (c_d, c_b, c_bx, c_a, y, y_prev, the
+         * adapted network) must agree after each step. (2) The pass alone on seeded
+         * random states and inputs: full int16 ranges (every saturation), then small
+         * ones (d near 0, so the exp interpolation runs), |q| within its clamp. */
+        static ctl_t ca, cc;
+        uint16_t bad = 0;
+        for (uint8_t mode = 0; mode < 4; ++mode) {
+            ctl_init(&ca, CTL_RIBTC);
+            if (mode & 1u) ctl_set_param(&ca, 8, 0.0f);  /* simulation set */
+            if (mode & 2u) ctl_set_param(&ca, 10, 0.0f); /* every period */
+            cc = ca;
+            lcg = 12345u;
+            for (uint16_t n = 0; n < STEPS; ++n) {
+                ctl_meas_t m;
+                input(n, &m);
+                float ta = ribtc_step(&ca.u.ribtc, &m);
+                float tc = ribtc_step_c(&cc.u.ribtc, &m);
+                bad += memcmp(&ta, &tc, sizeof ta) != 0;
+                bad += memcmp(&ca, &cc, sizeof ca) != 0;
+                ribtc_adapt(&ca.u.ribtc);
+                ribtc_adapt(&cc.u.ribtc);
+                bad += memcmp(&ca, &cc, sizeof ca) != 0;
+            }
+        }
+        uint32_t s = 4242u;
+        ctl_init(&ca, CTL_RIBTC);
+        for (uint16_t n = 0; n < 3000u; ++n) {
+            /* n < 1000: full range; then values >> 4..7 (small d, b > 0) */
+            uint8_t sh = n < 1000u ? 0 : (uint8_t)(4u + (n & 3u));
+#define RB_RND() (s = s * 1664525u + 1013904223u, (int16_t)(s >> 16))
+            ctl_ribtc_t *p = &ca.u.ribtc;
+            for (uint8_t k = 0; k < CTL_RB_NF; ++k)
+                for (uint8_t j = 0; j < 3; ++j) {
+                    int32_t h = RB_RND() % 28673; /* |q| ≤ 28 (Q_HI) */
+                    p->q[k][j] = (int32_t)((uint32_t)h << 16) | (uint16_t)RB_RND();
+                }
+            for (uint8_t i = 0; i < CTL_RB_NI; ++i)
+                for (uint8_t k = 0; k < CTL_RB_NF; ++k) {
+                    p->m[i][k] = (int32_t)((uint32_t)(RB_RND() >> sh) << 16) | (uint16_t)RB_RND();
+                    p->r[i][k] = (int32_t)((uint32_t)(RB_RND() >> sh) << 16) | (uint16_t)RB_RND();
+                    p->w[i][k] = sh ? (int16_t)(RB_RND() & 0x1FFF) : RB_RND();
+                }
+            int16_t x1 = (int16_t)(RB_RND() >> sh), x2 = (int16_t)(RB_RND() >> sh);
+            int16_t yp = (int16_t)(RB_RND() >> sh);
+#undef RB_RND
+            cc = ca;
+            int32_t ya = ribtc_fwd_avr(&ca.u.ribtc, x1, x2, yp);
+            int32_t yc = ribtc_fwd_c(&cc.u.ribtc, x1, x2, yp);
+            bad += ya != yc;
+            bad += memcmp(&ca, &cc, sizeof ca) != 0;
+        }
+        /* the step's input conversion (fx_from_float_p2_fast, bits only) against the
+         * soft-float fx_from_float_p2 on the chip: every exponent and sign, strided
+         * mantissas plus the first and last 16 of each binade */
+        for (uint16_t se = 0; se < 512u; ++se)
+            for (uint32_t mant = 0; mant < (1ul << 23);
+                 mant += (mant < 16u || mant >= (1ul << 23) - 16u) ? 1u : 65521u) {
+                union {
+                    uint32_t u;
+                    float f;
+                } x = {((uint32_t)se << 23) | mant};
+                bad += fx_from_float_p2_fast(x.f, 13) != fx_from_float_p2(x.f, 13);
+            }
+        put_s("rb_fwd_mismatch ");
+        put_u(bad);
+        put_c('\r');
+    }
     put_s("sizeof_ctl ");
     put_u(ctl_sizeof());
     put_c('\r');
@@ -255,7 +494,7 @@ int main(void)
     run("fuzzy", CTL_FUZZY, -1, 0, -1, 0);
     run("tsfuzzy", CTL_TSFUZZY, -1, 0, -1, 0);
     run("elman", CTL_ELMAN, -1, 0, -1, 0);
-    /* defaults: experimental set, 4-slot amortised adaptation (docs/controllers.md) */
+    /* defaults: experimental set, 6-slot amortised adaptation (docs/controllers.md) */
     run("ribtc", CTL_RIBTC, -1, 0, -1, 0);
     run("ribtc_sim_set", CTL_RIBTC, 8, 0.0f, -1, 0);
     run("ribtc_every_period", CTL_RIBTC, 10, 0.0f, -1, 0);
@@ -263,6 +502,10 @@ int main(void)
     run("ribtc_3slot", CTL_RIBTC, 10, 1.0f, -1, 0);
     run("ribtc_sim_3slot", CTL_RIBTC, 8, 0.0f, 10, 1.0f);
     run("ribtc_no_adapt", CTL_RIBTC, 9, 0.0f, -1, 0);
+    run("ribtc_4slot", CTL_RIBTC, 10, 2.0f, -1, 0);
+    run("ribtc_sim_4slot", CTL_RIBTC, 8, 0.0f, 10, 2.0f);
+    run_replay("ribtc_replay", 3.0f);
+    run_replay("ribtc_4slot_replay", 2.0f);
     put_s("end\r");
     cli();
     sleep_cpu(); /* simavr ends the run on sleep with interrupts off */

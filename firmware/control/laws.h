@@ -28,9 +28,22 @@ void ribtc_reset(ctl_ribtc_t *p);
 int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v);
 float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *m);
 void ribtc_adapt(ctl_ribtc_t *p);
+#ifdef __AVR__
+/* ribtc_adapt on the C kernels (the definition); ribtc_adapt uses the AVR ones
+ * (ribtc_avr.S). For the on-chip comparison in firmware/bench/cycles.c only. */
+void ribtc_adapt_c(ctl_ribtc_t *p);
+#endif
 /* 1/v (Q6.9) from v (Q2.29): the specialised path the step uses and the generic
  * pseudo-float reference it must equal (tests/firmware/test_control_laws.c). */
 int16_t ribtc_recip_w(int32_t v_st);
 int16_t ribtc_recip_w_ref(int32_t v_st);
+/* The output phase's integer forward pass (x_r, d, b, Γ, b·ψ; returns y in Q.20):
+ * the C definition, and on the AVR its assembly implementation plus the whole step on
+ * the C pass (the bench's on-chip reference, firmware/bench/cycles.c). */
+int32_t ribtc_fwd_c(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+#ifdef __AVR__
+int32_t ribtc_fwd_avr(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+float ribtc_step_c(ctl_ribtc_t *p, const ctl_meas_t *m);
+#endif
 
 #endif

@@ -46,11 +46,33 @@ volatile uint16_t rb_prof[8];
 #define DEG (0.017453292519943295f)
 
 /* Paper's initial values (section IV): simulation set in rad, experimental set in
- * degrees, converted here to SI so the network runs in one unit system. */
-static const float sim_m[NF] = {-0.21f, -0.15f, -0.09f, -0.03f, 0.03f, 0.09f, 0.15f, 0.21f};
-static const float sim_q0[NF] = {-10.0f, -7.5f, -5.0f, -2.5f, 2.5f, 5.0f, 7.5f, 10.0f};
-static const float exp_m_deg[NF] = {-3.0f, -2.0f, -1.0f, -0.5f, 0.5f, 1.0f, 2.0f, 3.0f};
-static const float exp_q0[NF] = {-1.5f, -1.125f, -0.75f, -0.375f, 0.375f, 0.75f, 1.125f, 1.5f};
+ * degrees, converted to SI so the network runs in one unit system. Stored as the
+ * fixed-point values themselves, folded by the compiler from the same float expressions
+ * (single precision, as at run time on the host), so a reset — ARM resets the law —
+ * is a table copy instead of ~40 soft-float multiplies and conversions (~10 k cycles,
+ * which overran the period ARM arrived in). In flash on the AVR. */
+#define RB_A(x) ((int32_t)((x) * A_ST))
+#define RB_Q(x) ((int32_t)((x) * Q_ST))
+#define RB_MDEG(x) RB_A((x) * DEG)
+static const int32_t rb_init_m[2][NF] FX_PROGMEM = {
+    {RB_A(-0.21f), RB_A(-0.15f), RB_A(-0.09f), RB_A(-0.03f), RB_A(0.03f), RB_A(0.09f),
+     RB_A(0.15f), RB_A(0.21f)},
+    {RB_MDEG(-3.0f), RB_MDEG(-2.0f), RB_MDEG(-1.0f), RB_MDEG(-0.5f), RB_MDEG(0.5f),
+     RB_MDEG(1.0f), RB_MDEG(2.0f), RB_MDEG(3.0f)},
+};
+static const int32_t rb_init_q0[2][NF] FX_PROGMEM = {
+    {RB_Q(-10.0f), RB_Q(-7.5f), RB_Q(-5.0f), RB_Q(-2.5f), RB_Q(2.5f), RB_Q(5.0f), RB_Q(7.5f),
+     RB_Q(10.0f)},
+    {RB_Q(-1.5f), RB_Q(-1.125f), RB_Q(-0.75f), RB_Q(-0.375f), RB_Q(0.375f), RB_Q(0.75f),
+     RB_Q(1.125f), RB_Q(1.5f)},
+};
+/* per set: v, r (the same for every field), q_k1 = q_k2 */
+static const int32_t rb_init_v[2] = {RB_A(0.5f), RB_A(1.9f * DEG)};
+static const int32_t rb_init_r[2] = {(int32_t)(0.005f * R_ST), (int32_t)((0.1f * DEG) * R_ST)};
+static const int32_t rb_init_q1[2] = {RB_Q(5.0f), RB_Q(0.15f / DEG)};
+#undef RB_MDEG
+#undef RB_Q
+#undef RB_A
 
 static int32_t clamp32(int32_t x, int32_t lo, int32_t hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
@@ -79,21 +101,18 @@ static void update_kr(ctl_ribtc_t *p)
 
 void ribtc_load_network(ctl_ribtc_t *p)
 {
+    const uint8_t set = p->set ? 1u : 0u;
+    const int32_t v = rb_init_v[set], r = rb_init_r[set], q1 = rb_init_q1[set];
+    const int16_t w = recip_w(v); /* one soft-float divide: v is the same for every field */
     for (uint8_t k = 0; k < NF; ++k) {
-        float m, v, r, q0, q1;
-        if (p->set == 0) {
-            m = sim_m[k]; v = 0.5f; r = 0.005f; q0 = sim_q0[k]; q1 = 5.0f;
-        } else {
-            m = exp_m_deg[k] * DEG; v = 1.9f * DEG; r = 0.1f * DEG; q0 = exp_q0[k];
-            q1 = 0.15f / DEG;
-        }
-        p->q[k][0] = (int32_t)(q0 * Q_ST);
-        p->q[k][1] = p->q[k][2] = (int32_t)(q1 * Q_ST);
+        const int32_t m = (int32_t)FX_READ_U32(&rb_init_m[set][k]);
+        p->q[k][0] = (int32_t)FX_READ_U32(&rb_init_q0[set][k]);
+        p->q[k][1] = p->q[k][2] = q1;
         for (uint8_t i = 0; i < NI; ++i) {
-            p->m[i][k] = (int32_t)(m * A_ST);
-            p->v[i][k] = (int32_t)(v * A_ST);
-            p->r[i][k] = (int32_t)(r * R_ST);
-            p->w[i][k] = recip_w(p->v[i][k]);
+            p->m[i][k] = m;
+            p->v[i][k] = v;
+            p->r[i][k] = r;
+            p->w[i][k] = w;
         }
     }
     p->y_prev = 0;
@@ -117,7 +136,7 @@ void ribtc_defaults(ctl_ribtc_t *p)
     memset(p, 0, sizeof *p);
     p->set = 1;
     p->adapt = 0x0F;
-    p->amortise = 2; /* 4-slot round-robin (docs/controllers.md, "Amortise") */
+    p->amortise = 3; /* 6 slots, v and r split (docs/controllers.md, "Amortise") */
     p->mu[0] = 1000.0f; p->mu[1] = p->mu[2] = p->mu[3] = 100.0f;
     p->eps = 1.0f;
     p->v_floor = 0.02f;
@@ -160,9 +179,10 @@ int ribtc_set_param(ctl_ribtc_t *p, uint8_t index, float v)
         p->adapt = (uint8_t)v;
         return 0;
     case 10:
-        if (!(v == 0.0f || v == 1.0f || v == 2.0f)) return -2;
+        if (!(v == 0.0f || v == 1.0f || v == 2.0f || v == 3.0f)) return -2;
         p->amortise = (uint8_t)v;
         p->phase = 0; /* the slot counts differ between the modes */
+        p->s_ok = 0;  /* a stored first half belongs to the old schedule */
         return 0;
     default:
         return -1;
@@ -236,8 +256,17 @@ static rb_rate_t rb_rate(fx_pf_t g, uint8_t neg, int16_t c, uint8_t coarse)
     } else if (k >= 16) {
         m = (uint16_t)(k == 16 ? (g.m >> 15) : 0); /* below one LSB of the finest format */
     } else {
-        uint32_t v = ((uint32_t)g.m + (1ul << (k - 1))) >> k;
-        m = (uint16_t)(v > 32767u ? 32767u : v);
+        /* round(g.m / 2^k) half up = ((g.m >> (k-1)) + 1) >> 1, in 16 bits: the 32-bit
+         * form (g.m + 2^(k-1)) >> k was a variable-count loop over 4 bytes */
+        uint16_t h = g.m;
+        uint8_t j = (uint8_t)(k - 1);
+        if (j >= 8) {
+            h >>= 8;
+            j = (uint8_t)(j - 8);
+        }
+        while (j--) h >>= 1;
+        h = (uint16_t)((h >> 1) + (h & 1u));
+        m = (uint16_t)(h > 32767u ? 32767u : h);
     }
     r.m = (int16_t)(neg ? -(int16_t)m : (int16_t)m);
     r.sh = sh;
@@ -393,6 +422,7 @@ _Static_assert(CTL_DT_S * 33554432.0f >= 32768.0f && CTL_DT_S * 33554432.0f < 65
  * with dt); amortise 2, q, m, v, r each every 4th period with 4·dt. */
 static const fx_pf_t rb_slots_pf = {49152u, -14};  /* 3 = 49152·2^-14 */
 static const fx_pf_t rb_slots4_pf = {32768u, -13}; /* 4 = 32768·2^-13 */
+static const fx_pf_t rb_slots6_pf = {49152u, -13}; /* 6 = 49152·2^-13 (amortise 3) */
 
 /* g = num/(ε + n·2^nsh), all magnitudes */
 static fx_pf_t rb_g(fx_pf_t num, fx_pf_t eps, uint32_t n, int8_t nsh)
@@ -416,8 +446,8 @@ static __attribute__((noinline)) uint32_t rb_grad_m(const ctl_ribtc_t *p, rb_gra
     return n;
 }
 
-/* ∂y/∂v = 2bψ·d²/v (Q6.9) into G->gv; returns ‖·‖² in Q.10. */
-static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_grad_t *G)
+/* ∂y/∂v = 2bψ·d²/v (Q6.9) into gv; returns ‖·‖² in Q.10. */
+static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, int16_t *gv)
 {
     const int16_t *w = &p->w[0][0];
     uint32_t n = 0;
@@ -425,19 +455,20 @@ static __attribute__((noinline)) uint32_t rb_grad_v(const ctl_ribtc_t *p, rb_gra
         int16_t dd = p->c_d[j];
         int16_t pp = fx_mulsh(p->c_a[j & (NF - 1)], dd, 11);
         int16_t g = fx_mulsh(fx_mulsh(pp, dd, 12), w[j], 10);
-        G->gv[j] = g;
+        gv[j] = g;
         n += (uint32_t)fx_mul(g, g) >> 8;
     }
     return n;
 }
 
-/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, needs G->gm) into G->gh; returns ‖h‖² in Q.10. */
-static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_grad_t *G)
+/* h = ∂y/∂x_r = b·q_i - ∂y/∂m (Q6.9, from G->gm) into gh_out; returns ‖h‖² in Q.10. */
+static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, const rb_grad_t *G,
+                                                    int16_t *gh_out)
 {
     uint32_t n = 0;
     for (uint8_t i = 0; i < NI; ++i) {
         const int16_t *gm = G->gm + i * NF;
-        int16_t *gh = G->gh + i * NF;
+        int16_t *gh = gh_out + i * NF;
         for (uint8_t k = 0; k < NF; ++k) {
             int16_t g = fx_sub_sat16(fx_mulhi(p->c_b[k], fx_hi16(p->q[k][1 + i])), gm[k]);
             gh[k] = g;
@@ -447,30 +478,22 @@ static __attribute__((noinline)) uint32_t rb_grad_h(const ctl_ribtc_t *p, rb_gra
     return n;
 }
 
-/* Output phase: u(k) from the parameters at k (eq. 12-15, 20-21). Leaves in the state
- * what the adaptation of this period needs; ribtc_adapt applies it (the paper's
- * order: the command first, then the update to k+1). */
-float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
+/* The integer forward pass of the output phase (eq. 12-15): x_r, d, b, Γ, b·ψ from the
+ * inputs x1, x2 (Q2.13) and y(N-1) (Q4.11); leaves d, b, b·x_r, b·ψ in the state
+ * (c_d, c_b, c_bx, c_a) and returns y = Σ_k b·ψ_k in Q.20. This C is the definition
+ * and the host path; on the AVR the step runs ribtc_fwd_avr (control/ribtc_fwd_avr.c),
+ * the same arithmetic in hand-written assembly, checked against this function on the
+ * chip (firmware/bench/cycles.c, tests/firmware/test_ribtc_fwd_avr.py). */
+int32_t ribtc_fwd_c(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp)
 {
     RB_FWD;
-    /* A caller that never calls ctl_adapt still gets the combined law: the previous
-     * period's adaptation is applied before this period reads the parameters. */
-    if (p->pending) ribtc_adapt(p);
-    RB_MARK(0);
-    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. */
-    float e1 = meas->theta_ref - meas->theta;
-    float e2 = p->k1 * e1 - meas->theta_dot;
-    const int16_t yp = p->y_prev;
-
     /* Pass 1: x_r = x_i + r_ik·y(N-1) (eq. 12); r·2^18 × y·2^11 → Q2.13 is the high
      * word, and |r·y| ≤ 0.124·16 < 2 needs no saturation before the add. */
     {
         const int32_t *r = &p->r[0][0];
-        int16_t xi = fx_from_float_p2(e1, 13);
-        for (uint8_t k = 0; k < NF; ++k) F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
-        xi = fx_from_float_p2(e2, 13);
+        for (uint8_t k = 0; k < NF; ++k) F->xr[k] = fx_add_sat16(x1, fx_mulhi(fx_hi16(r[k]), yp));
         for (uint8_t k = NF; k < NI * NF; ++k)
-            F->xr[k] = fx_add_sat16(xi, fx_mulhi(fx_hi16(r[k]), yp));
+            F->xr[k] = fx_add_sat16(x2, fx_mulhi(fx_hi16(r[k]), yp));
     }
     /* d = (x_r - m)/v */
     {
@@ -480,12 +503,11 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
         for (uint8_t j = 0; j < NI * NF; ++j)
             d[j] = fx_mulsh(fx_sub_sat16(F->xr[j], fx_hi16(m[j])), w[j], 10);
     }
-    /* s_k = Σ_i d² (≤ 2·32767² < 2^31), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
+    /* s_k = Σ_i d² (≤ 2·32768² = 2^31, as uint32), b_k = Π_i φ_ik = exp(-s_k) (eq. 13) */
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t d0 = p->c_d[k], d1 = p->c_d[k + NF];
         p->c_b[k] = fx_exp_neg_q24_hw((uint32_t)fx_mul(d0, d0) + (uint32_t)fx_mul(d1, d1));
     }
-    RB_MARK(1);
     /* Γ = b·[1, x_r1, x_r2] (eq. 15, also ∂y/∂q) */
     for (uint8_t k = 0; k < NF; ++k) {
         int16_t bk = p->c_b[k];
@@ -505,16 +527,51 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
             y += tk >> 3; /* Q.20 */
         }
     }
+    return y;
+}
 
+typedef int32_t (*rb_fwd_fn)(ctl_ribtc_t *p, int16_t x1, int16_t x2, int16_t yp);
+
+/* Output phase: u(k) from the parameters at k (eq. 12-15, 20-21). Leaves in the state
+ * what the adaptation of this period needs; ribtc_adapt applies it (the paper's
+ * order: the command first, then the update to k+1). `fwd` is the integer forward
+ * pass (a constant after inlining: ribtc_fwd_avr on the chip, ribtc_fwd_c elsewhere). */
+static inline __attribute__((always_inline)) float rb_step(ctl_ribtc_t *p, const ctl_meas_t *meas,
+                                                           rb_fwd_fn fwd)
+{
+    /* A caller that never calls ctl_adapt still gets the combined law: the previous
+     * period's adaptation is applied before this period reads the parameters. */
+    if (p->pending) ribtc_adapt(p);
+    RB_MARK(0);
+    /* Backstepping errors (eq. 16-20) with x_d = θ_ref, ẋ_d = 0. Each float goes to the
+     * state (or its fixed-point input) as soon as it exists, so that little stays live
+     * across the soft-float calls (fewer saved registers on the AVR). */
+    float e1 = meas->theta_ref - meas->theta;
+    const int16_t x1 = fx_from_float_p2_fast(e1, 13);
+    float e2 = p->k1 * e1 - meas->theta_dot;
+    const int16_t x2 = fx_from_float_p2_fast(e2, 13);
+    p->c_e2 = e2;
+    p->u_r = p->kr * e2;
+    const int16_t yp = p->y_prev;
+    p->c_yp = yp;
+    RB_MARK(1);
+    int32_t y = fwd(p, x1, x2, yp);
     RB_MARK(2);
-    float yf = fx_to_float_p2(y, 20);
-    float ur = p->kr * e2;
-    p->y = yf;
-    p->u_r = ur;
     p->y_prev = fx_shr_sat(y, 9); /* Q4.11: the recurrent input saturates at ±16 N·m */
+    float yf = fx_to_float_p2(y, 20);
+    p->y = yf;
 
     uint8_t mask = p->adapt;
-    if (p->amortise) {
+    if (p->amortise == 3u) {
+        /* 3: q, m, v, v', r, r', each law with 6·dt; v and r split over two periods
+         * (first half 0x10: gradients, for v also the rate; second half 0x20: the rest,
+         * from what the first half stored in s_*). docs/controllers.md, "Amortise". */
+        static const uint8_t slot6[6] = {0x01, 0x02, 0x14, 0x24, 0x18, 0x28};
+        const uint8_t sl = slot6[p->phase];
+        mask &= sl;
+        if (mask) mask |= (uint8_t)(sl & 0x30u);
+        p->phase = (uint8_t)(p->phase + 1u == 6u ? 0u : p->phase + 1u);
+    } else if (p->amortise) {
         /* 1: q every period; m, v, r round-robin, one per period, each with 3·dt.
          * 2: q, m, v, r round-robin, each with 4·dt. The same adaptive ODEs sampled at
          * 1/slots the rate (docs/controllers.md, "Amortise"). */
@@ -523,21 +580,175 @@ float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas)
         mask &= slot_mask[p->amortise - 1u][p->phase];
         p->phase = (uint8_t)(p->phase + 1u == slots ? 0u : p->phase + 1u);
     }
-    p->c_e2 = e2;
-    p->c_yp = yp;
     p->pending = mask;
     RB_MARK(3);
     /* τ_F = −u: the derivation assumes ẍ = f + g0·u with g0 > 0, while the wheel
      * torque enters θ̈ with a minus sign (docs/controllers.md, "Sign"). */
-    return -(yf + ur);
+    return -(yf + p->u_r);
 }
 
-/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left. */
-void ribtc_adapt(ctl_ribtc_t *p)
+#ifdef __AVR__
+float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_avr); }
+/* The whole step on the C forward pass: the bench's on-chip reference (unused by the
+ * image, dropped by --gc-sections). */
+float ribtc_step_c(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_c); }
+#else
+float ribtc_step(ctl_ribtc_t *p, const ctl_meas_t *meas) { return rb_step(p, meas, ribtc_fwd_c); }
+#endif
+
+/* The AVR implementation of the update loops (ribtc_avr.S): rb_apply and rb_apply_v
+ * bit for bit, with the 32-bit state and the product in registers (~50 cycles an
+ * element instead of ~150; v: the Newton check and the table 1/v as well). The C
+ * functions above stay the definition and the host implementation;
+ * ribtc_adapt_c runs the adaptation on them on the chip for the bench's check. */
+#if defined(__AVR__) && !defined(RB_C_KERNELS)
+#define RB_ASM 1
+void rb_apply_avr(int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride, int16_t m,
+                  int8_t sh, int16_t lim);
+void rb_apply_v_avr(int32_t *v, int16_t *w, const int16_t *grad, int16_t m, int8_t sh,
+                    int16_t lo);
+uint32_t rb_grad_m_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gm);
+uint32_t rb_grad_v_avr(const int16_t *c_a, const int16_t *c_d, const int16_t *w, int16_t *gv);
+uint32_t rb_grad_h_avr(const int16_t *c_b, const int32_t *q, const int16_t *gm, int16_t *gh);
+#else
+#define RB_ASM 0
+#endif
+
+static inline __attribute__((always_inline)) void
+rb_apply_k(uint8_t hw, int32_t *st, const int16_t *grad, uint8_t n, uint8_t stride,
+           rb_rate_t g, int16_t lim)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_avr(st, grad, n, stride, g.m, g.sh, lim);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply(st, grad, n, stride, g, lim);
+}
+
+static inline __attribute__((always_inline)) uint32_t
+rb_grad_h_k(uint8_t hw, const ctl_ribtc_t *p, const rb_grad_t *G, int16_t *gh)
+{
+#if RB_ASM
+    if (hw) return rb_grad_h_avr(p->c_b, &p->q[0][0], G->gm, gh);
+#endif
+    (void)hw;
+    return rb_grad_h(p, G, gh);
+}
+
+static inline __attribute__((always_inline)) void
+rb_apply_v_k(uint8_t hw, int32_t *v, int16_t *w, const int16_t *grad, rb_rate_t g, int16_t lo)
+{
+#if RB_ASM
+    if (hw) {
+        rb_apply_v_avr(v, w, grad, g.m, g.sh, lo);
+        return;
+    }
+#endif
+    (void)hw;
+    rb_apply_v(v, w, grad, g, lo);
+}
+
+/* r's learning rate: Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and
+ * Δr = dt·η_r·e2·y(N-1)·h; yp ≠ 0. */
+static inline __attribute__((always_inline)) rb_rate_t
+rb_rate_r(const ctl_ribtc_t *p, fx_pf_t dte2, fx_pf_t eps, uint32_t nh, int16_t yp, uint8_t neg)
+{
+    uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
+    fx_pf_t py = fx_pf_from_u32(ay);
+    py.e = (int16_t)(py.e - 11); /* Q4.11 */
+    fx_pf_t nr = fx_pf_from_u32(nh);
+    nr.e = (int16_t)(nr.e - 10);
+    fx_pf_t den = fx_pf_add(eps, fx_pf_mul(nr, fx_pf_mul(py, py)));
+    fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
+    fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
+    return rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
+}
+
+/* amortise 3, a split slot (v or r; pend has 0x10 or 0x20). First half: this period's
+ * gradient into s_g (v: and its learning rate, r: ‖h‖², e2, y(N-1)); second half, the
+ * next period: the rest of the law from the stored values, exactly as the unsplit slot
+ * would have computed it in the first period (the parameters have not moved since:
+ * only this slot touches v resp. r, and a network set or reset clears s_ok). */
+static inline __attribute__((always_inline)) void rb_adapt_split(ctl_ribtc_t *p, uint8_t pend,
+                                                                 const uint8_t hw)
+{
+    RB_GRAD;
+    RB_MARK(4);
+    const uint8_t isv = (pend & 0x04u) != 0;
+    if (pend & 0x10u) {
+        const float e2 = p->c_e2;
+        uint32_t n;
+        if (isv) {
+#if RB_ASM
+            if (hw) n = rb_grad_v_avr(p->c_a, p->c_d, &p->w[0][0], p->s_g);
+            else
+#endif
+                n = rb_grad_v(p, p->s_g);
+        } else {
+#if RB_ASM
+            if (hw) (void)rb_grad_m_avr(p->c_a, p->c_d, &p->w[0][0], G->gm);
+            else
+#endif
+                (void)rb_grad_m(p, G);
+            n = rb_grad_h_k(hw, p, G, p->s_g);
+        }
+        RB_MARK(5);
+        if (isv) {
+            const fx_pf_t eps = fx_pf_from_float(p->eps);
+            fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
+            dte2 = fx_pf_mul(dte2, rb_slots6_pf);
+            fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, n, -10);
+            rb_rate_t gr = rb_rate(g, e2 < 0.0f, 20, 1);
+            p->s_rm = gr.m;
+            p->s_rsh = gr.sh;
+        } else {
+            p->s_n = n;
+            p->s_e2 = e2;
+            p->s_yp = p->c_yp;
+        }
+        p->s_ok = (uint8_t)(pend & 0x0Cu);
+        RB_MARK(6);
+        RB_MARK(7);
+        return;
+    }
+    /* second half */
+    const uint8_t ok = p->s_ok;
+    p->s_ok = 0;
+    RB_MARK(5);
+    if (!(ok & pend & 0x0Cu)) return; /* nothing stored (set or reset in between) */
+    if (isv) {
+        rb_rate_t gr = {p->s_rm, p->s_rsh};
+        RB_MARK(6);
+        if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], p->s_g, gr, rb_v_lo(p));
+    } else {
+        const int16_t yp = p->s_yp;
+        if (yp != 0) {
+            const float e2 = p->s_e2;
+            const fx_pf_t eps = fx_pf_from_float(p->eps);
+            fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
+            dte2 = fx_pf_mul(dte2, rb_slots6_pf);
+            rb_rate_t gr = rb_rate_r(p, dte2, eps, p->s_n, yp, e2 < 0.0f);
+            RB_MARK(6);
+            if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], p->s_g, NI * NF, 1, gr, R_HI);
+        }
+    }
+    RB_MARK(7);
+}
+
+/* Adaptation phase: laws (27)-(30) for this period's slot, from what ribtc_step left.
+ * hw: the AVR kernels (a constant after inlining). */
+static inline __attribute__((always_inline)) void rb_adapt_body(ctl_ribtc_t *p, const uint8_t hw)
 {
     const uint8_t mask = p->pending;
     if (mask == 0) return;
     p->pending = 0;
+    if (mask & 0x30u) {
+        rb_adapt_split(p, mask, hw);
+        return;
+    }
     RB_GRAD;
     RB_MARK(4);
     const float e2 = p->c_e2;
@@ -546,15 +757,25 @@ void ribtc_adapt(ctl_ribtc_t *p)
      * forward-Euler steps Δs = dt·η_s·e2·Q_s (eq. 27-30), g = dt·μ_s·e2/(ε + ‖Q_s‖²).
      * Gradients (Q6.9) from this period's forward pass, before any parameter moves. */
     uint32_t nm = 0, nv = 0, nh = 0;
-    if (mask & 0x0Au) nm = rb_grad_m(p, G);
-    if (mask & 0x04u) nv = rb_grad_v(p, G);
-    if (mask & 0x08u) nh = rb_grad_h(p, G);
+#if RB_ASM
+    if (hw) {
+        if (mask & 0x0Au) nm = rb_grad_m_avr(p->c_a, p->c_d, &p->w[0][0], G->gm);
+        if (mask & 0x04u) nv = rb_grad_v_avr(p->c_a, p->c_d, &p->w[0][0], G->gv);
+    } else
+#endif
+    {
+        if (mask & 0x0Au) nm = rb_grad_m(p, G);
+        if (mask & 0x04u) nv = rb_grad_v(p, G->gv);
+    }
+    if (mask & 0x08u) nh = rb_grad_h_k(hw, p, G, G->gh);
     RB_MARK(5);
     const uint8_t neg = e2 < 0.0f;
     const fx_pf_t eps = fx_pf_from_float(p->eps);
     fx_pf_t dte2 = fx_pf_mul((fx_pf_t){RB_DT_M, RB_DT_E}, fx_pf_from_float(e2));
     if (p->amortise == 2u) {
         dte2 = fx_pf_mul(dte2, rb_slots4_pf);
+    } else if (p->amortise == 3u) {
+        dte2 = fx_pf_mul(dte2, rb_slots6_pf);
     }
     if (mask & 1u) {
         uint32_t nq = 0;
@@ -566,10 +787,10 @@ void ribtc_adapt(ctl_ribtc_t *p)
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[0])), eps, nq, -10);
         if (g.m != 0 && g.e >= -16) g = (fx_pf_t){32768u, -16}; /* q-rate ≤ 0.5 */
         rb_rate_t gb = rb_rate(g, neg, 11, 0), gx = rb_rate(g, neg, 13, 0);
-        if (gb.m != 0) rb_apply(&p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
+        if (gb.m != 0) rb_apply_k(hw, &p->q[0][0], p->c_b, NF, 3, gb, Q_HI);
         if (gx.m != 0) {
-            rb_apply(&p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
-            rb_apply(&p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][1], p->c_bx, NF, 3, gx, Q_HI);
+            rb_apply_k(hw, &p->q[0][2], p->c_bx + NF, NF, 3, gx, Q_HI);
         }
     }
     RB_MARK(6);
@@ -577,29 +798,26 @@ void ribtc_adapt(ctl_ribtc_t *p)
     if (mask & 2u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[1])), eps, nm, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0) rb_apply(&p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
+        if (gr.m != 0) rb_apply_k(hw, &p->m[0][0], G->gm, NI * NF, 1, gr, M_HI);
     }
     if (mask & 4u) {
         fx_pf_t g = rb_g(fx_pf_mul(dte2, fx_pf_from_float(p->mu[2])), eps, nv, -10);
         rb_rate_t gr = rb_rate(g, neg, 20, 1);
-        if (gr.m != 0)
-            rb_apply_v(&p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
+        if (gr.m != 0) rb_apply_v_k(hw, &p->v[0][0], &p->w[0][0], G->gv, gr, rb_v_lo(p));
     }
     if ((mask & 8u) && yp != 0) {
-        /* Q_r = y(N-1)·h, so ‖Q_r‖² = y(N-1)²‖h‖² and Δr = dt·η_r·e2·y(N-1)·h. */
-        uint16_t ay = (uint16_t)(yp < 0 ? -(int32_t)yp : yp);
-        fx_pf_t py = fx_pf_from_u32(ay);
-        py.e = (int16_t)(py.e - 11); /* Q4.11 */
-        fx_pf_t nr = fx_pf_from_u32(nh);
-        nr.e = (int16_t)(nr.e - 10);
-        fx_pf_t den = fx_pf_add(eps, fx_pf_mul(nr, fx_pf_mul(py, py)));
-        fx_pf_t num = fx_pf_mul(fx_pf_mul(dte2, fx_pf_from_float(p->mu[3])), py);
-        fx_pf_t g = fx_pf_mul(num, fx_pf_recip(den));
-        rb_rate_t gr = rb_rate(g, (uint8_t)(neg ^ (yp < 0)), 25, 1);
-        if (gr.m != 0) rb_apply(&p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
+        rb_rate_t gr = rb_rate_r(p, dte2, eps, nh, yp, neg);
+        if (gr.m != 0) rb_apply_k(hw, &p->r[0][0], G->gh, NI * NF, 1, gr, R_HI);
     }
     RB_MARK(7);
 }
+
+void ribtc_adapt(ctl_ribtc_t *p) { rb_adapt_body(p, RB_ASM); }
+
+#if RB_ASM
+/* The same adaptation on the C kernels (firmware/bench/cycles.c compares the two). */
+void ribtc_adapt_c(ctl_ribtc_t *p) { rb_adapt_body(p, 0); }
+#endif
 
 /* ---- host/test access to the network in SI units (docs/controllers.md) ---- */
 void ctl_ribtc_get(const ctl_t *c, float *q, float *m, float *v, float *r, float *y_prev)
@@ -632,4 +850,5 @@ void ctl_ribtc_set(ctl_t *c, const float *q, const float *m, const float *v, con
         }
     p->y_prev = fx_from_float(y_prev, 2048.0f);
     p->pending = 0; /* a pending step was computed for the old network */
+    p->s_ok = 0;    /* and so was a stored first half */
 }

@@ -63,6 +63,7 @@ class VirtualLockstepRig(LockstepRig):
         sensor_lead_cycles: int = DEFAULT_SENSOR_LEAD_CYCLES,
         check_pwm: bool = True,
         reply_timeout_s: float = 1.0,
+        harness_args: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if not SENSOR_WIRE_CYCLES <= sensor_lead_cycles < PERIOD_CYCLES:
@@ -75,15 +76,19 @@ class VirtualLockstepRig(LockstepRig):
         self.sensor_lead_cycles = sensor_lead_cycles
         self.check_pwm = check_pwm
         self.reply_timeout_s = reply_timeout_s
+        self.harness_args = tuple(harness_args)  # extra harness flags, e.g. ("--stats",)
         self.mega: LockstepMega | None = None
         self._dec = StreamDecoder()
         self._partial = bytearray()
         self._pending = bytearray()
         self._nominal = 0  # cycle at the end of the last requested window
         self._aligned = False
+        self._submitted_start: int | None = None  # a period sent, its reply not collected
+        self._submitted_sensor = False
         self.phase: dict[str, int] | None = None  # alignment facts, for the trace meta
         self.rx_dropped = 0
         self.resets = 0
+        self.harness_stats: dict[str, int] | None = None  # with --stats, after close
 
     @property
     def decoder(self) -> StreamDecoder:
@@ -97,13 +102,27 @@ class VirtualLockstepRig(LockstepRig):
     def _advance(
         self, cycles: int, rx: Sequence[tuple[int, bytes]] = (), regs: bool = False
     ) -> tuple[AdvanceResult, list[Received]]:
+        if self._submitted_start is not None:
+            raise RigError("virtual: collect the submitted period first")
+        self._submit(cycles, rx, regs)
+        return self._collect()
+
+    def _submit(self, cycles: int, rx: Sequence[tuple[int, bytes]], regs: bool) -> None:
         if self.mega is None:
             raise RigError("virtual: rig is not open")
         try:
-            res = self.mega.advance(cycles, rx=[(o, b) for o, b in rx if b], regs=regs)
+            self.mega.submit(cycles, rx=[(o, b) for o, b in rx if b], regs=regs)
         except HarnessError as e:
             raise RigError(f"virtual Mega harness: {e}") from None
         self._nominal += cycles
+
+    def _collect(self) -> tuple[AdvanceResult, list[Received]]:
+        if self.mega is None:
+            raise RigError("virtual: rig is not open")
+        try:
+            res = self.mega.collect()
+        except HarnessError as e:
+            raise RigError(f"virtual Mega harness: {e}") from None
         if res.state.dead:
             raise RigError(
                 f"virtual Mega: firmware CPU {res.state.name.lower()} at pc 0x{res.pc:x} "
@@ -114,14 +133,22 @@ class VirtualLockstepRig(LockstepRig):
         return res, self._decode(res.tx)
 
     def _decode(self, tx: list[tuple[int, bytes]]) -> list[Received]:
+        """Frames ended by a delimiter in `tx`, each stamped with its delimiter's cycle
+        (bytes after the last delimiter wait for the next reply)."""
         out: list[Received] = []
+        if not tx:
+            return out
+        data = b"".join([b for _, b in tx])  # one byte per record
         part = self._partial
-        for cyc, b in tx:
-            part += b
-            if b == b"\x00":
-                for m in self._dec.feed(part):
-                    out.append(Received(m, cyc / F_CPU_HZ, cyc))
-                part.clear()
+        start = 0
+        while (end := data.find(0, start)) >= 0:
+            part += data[start : end + 1]
+            cyc = tx[end][0]
+            for m in self._dec.feed(part):
+                out.append(Received(m, cyc / F_CPU_HZ, cyc))
+            part.clear()
+            start = end + 1
+        part += data[start:]
         return out
 
     # -- Rig ------------------------------------------------------------------------
@@ -129,7 +156,9 @@ class VirtualLockstepRig(LockstepRig):
         if not self.firmware.is_file():
             raise RigError(f"firmware: no such file {self.firmware} (make -C firmware avr)")
         try:
-            self.mega = LockstepMega.start(self.firmware, timeout=self.reply_timeout_s)
+            self.mega = LockstepMega.start(
+                self.firmware, *self.harness_args, timeout=self.reply_timeout_s
+            )
         except HarnessError as e:
             raise RigError(f"virtual Mega harness: {e}") from None
         self._nominal = self.mega.cycle
@@ -150,6 +179,7 @@ class VirtualLockstepRig(LockstepRig):
             try:
                 self.mega.close()
             finally:
+                self.harness_stats = self.mega.stats
                 self.mega = None
 
     def send(self, data: bytes) -> None:
@@ -167,9 +197,31 @@ class VirtualLockstepRig(LockstepRig):
         return self._advance(cycles, [(0, self._take_pending())])[1]
 
     def period(self, frames: Sequence[bytes]) -> PeriodIO:
+        self._submit_period(frames)
+        return self._collect_period()
+
+    def submit(self, frames: Sequence[bytes]) -> None:
+        """Send the period's request and return at once: the harness (its own process)
+        runs the 24 000 cycles while the host integrates the plant."""
+        self._submit_period(frames)
+
+    def collect(self) -> PeriodIO:
+        return self._collect_period()
+
+    def _submit_period(self, frames: Sequence[bytes]) -> None:
+        if self._submitted_start is not None:
+            raise RigError("virtual: a period is already submitted")
         start = self._nominal
         data = b"".join(frames) + self._take_pending()
-        res, rs = self._advance(PERIOD_CYCLES, [(0, data)], regs=self.check_pwm)
+        self._submit(PERIOD_CYCLES, [(0, data)], self.check_pwm)
+        self._submitted_start, self._submitted_sensor = start, bool(frames)
+
+    def _collect_period(self) -> PeriodIO:
+        start, had_frames = self._submitted_start, self._submitted_sensor
+        if start is None:
+            raise RigError("virtual: collect() with no period submitted")
+        self._submitted_start = None
+        res, rs = self._collect()
         pwm = None
         if res.regs is not None:
             a = res.regs.reg(_OCR4A, 2)
@@ -178,7 +230,7 @@ class VirtualLockstepRig(LockstepRig):
             pwm = (-a if port & 0x01 else a, -b if port & 0x02 else b)
         return PeriodIO(
             received=rs,
-            sensor_cycle=start if frames else None,
+            sensor_cycle=start if had_frames else None,
             rx_dropped=res.rx_dropped,
             pwm=pwm,
         )

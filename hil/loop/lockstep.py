@@ -9,13 +9,21 @@ Per tick k (plant time t_k = k·dt, one control period):
    k+1; tick 0 runs at duty 0);
 4. append the trace row.
 
+Steps 2 and 3 overlap: the plant's tick k needs only the duty held from tick k-1, so it
+is integrated while the rig runs period k (`LockstepRig.submit`, then `collect`), and
+period k+1 is sent as soon as period k's reply is in, before tick k's frames are
+processed — the virtual Mega's harness, a process of its own, runs while the host
+works. The plant, injector and reference calls keep their one-tick-at-a-time order,
+so traces are the same bit for bit (docs/hil_loop.md).
+
 Timing is exact in simulated time: round trip = stop bit of the ACTUATOR echoing this
 tick's seq − start of this tick's SENSOR; compute cycles come from that ACTUATOR;
 a deadline miss is a tick whose sample no ACTUATOR answered within the tick. Host
 lateness is NaN (there is no wall clock to be late against).
 
 A rig failure (dead or hung harness, crashed CPU, firmware reset) ends the loop with
-`error` set and the ticks so far kept.
+`error` set and the ticks so far kept (the plant has then been integrated over the
+failed tick too; its row is not written).
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.backends.base import LockstepRig, RigError
+from hil.backends.base import LockstepRig, Received, RigError
 from hil.loop.common import (
     SEQ_MOD,
     DutyHold,
@@ -41,7 +49,7 @@ from hil.mqtt.ring import active as telemetry_ring
 from hil.protocol import Ack, Actuator, Fault, FaultCode, Hello
 from hil.trace import TraceBuilder
 from hil.virtual_mega import F_CPU_HZ
-from plant_emulator import Plant
+from plant_emulator import Plant, PlantState, SensorReadings
 
 Progress = Callable[[int, int], None]
 
@@ -55,6 +63,13 @@ class LoopResult:
     @property
     def ticks(self) -> int:
         return len(self.builder)
+
+
+def _ends_run(received: list[Received]) -> bool:
+    """A frame the loop turns into a RigError (firmware reset, NAK mid-run)."""
+    return any(
+        isinstance(r.msg, Hello) or (isinstance(r.msg, Ack) and not r.msg.ok) for r in received
+    )
 
 
 def _fault_name(code: int) -> str:
@@ -119,19 +134,48 @@ def run_lockstep(
         res.meta = {"link": link.summary(), "fault_injection": inj.summary()}
         return res
 
+    def submit(
+        k: int,
+    ) -> tuple[PlantState, SensorReadings, float, int, float, float, RigError | None]:
+        """Sample the plant at t_k and start tick k's period on the rig. A failure to
+        start it is tick k's error, raised when tick k begins."""
+        start = plant.state
+        rd = plant.sensor_readings()
+        t = start.t
+        seq = (k + 1) % SEQ_MOD
+        tr = theta_ref(t)
+        xr = x_ref(t) if x_ref is not None else 0.0
+        _, frame = sensor_frame(seq, rd, xr if x_ref is not None else None)
+        wire = inj.apply(k, frame)
+        try:
+            rig.submit([wire] if wire is not None else [])
+        except RigError as e:
+            return start, rd, t, seq, tr, xr, e
+        return start, rd, t, seq, tr, xr, None
+
     k = 0
     stopped = "duration"
     try:
+        nxt = submit(0) if ticks else None
         for k in range(ticks):
-            start = plant.state
-            rd = plant.sensor_readings()
-            t = start.t
-            seq = (k + 1) % SEQ_MOD
-            tr = theta_ref(t)
-            xr = x_ref(t) if x_ref is not None else 0.0
-            _, frame = sensor_frame(seq, rd, xr if x_ref is not None else None)
-            wire = inj.apply(k, frame)
-            io = rig.period([wire] if wire is not None else [])
+            assert nxt is not None
+            start, rd, t, seq, tr, xr, failed = nxt
+            nxt = None
+            if failed is not None:
+                raise failed
+            # The plant's tick k runs on the duty held from tick k-1 (the ZOH rule), so
+            # it is integrated while the rig runs period k; tick k+1's period starts as
+            # soon as period k is in, and the rig runs it while tick k's answers are
+            # processed. Whatever can end the run comes before tick k+1's sample is
+            # taken: a firmware reset or NAK in period k, the fall, the last tick, and a
+            # progress report (its callback may stop the rig).
+            duty_lean, duty_drive = hold.lean, hold.drive
+            end = hold.apply(plant)
+            io = rig.collect()
+            more = k + 1 < ticks and not (stop_on_fall and end.fallen)
+            reporting = progress is not None and (k + 1) % progress_every == 0
+            if more and not reporting and not _ends_run(io.received):
+                nxt = submit(k + 1)
 
             answer: Actuator | None = None
             answer_cycle: int | None = None
@@ -184,8 +228,6 @@ def run_lockstep(
                         }
             prev_pwm, prev_last = io.pwm, last if last is not None else prev_last
 
-            duty_lean, duty_drive = hold.lean, hold.drive
-            end = hold.apply(plant)
             hold.advance()
             rec = TickRecord(
                 start=start,
@@ -205,11 +247,14 @@ def run_lockstep(
             builder.append_row(row(rec))
             if tele is not None:
                 tele.offer(k, rec)
-            if progress is not None and (k + 1) % progress_every == 0:
+            if reporting:
+                assert progress is not None
                 progress(k + 1, ticks)
             if stop_on_fall and end.fallen:
                 stopped = "fallen"
                 break
+            if more and nxt is None:
+                nxt = submit(k + 1)
     except RigError as e:
         res.error = f"tick {k} (t = {k * dt:.4f} s): {e}"
         stopped = "error"
