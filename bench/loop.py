@@ -5,13 +5,17 @@
   harness's --stats: simulation, reply, waiting for the host; the host's CPU), the same
   run without the overlap of harness and host (`"overlap": false`), and the aggregate
   of `--parallel` harnesses side by side;
+- batched native lockstep (`run_lockstep_batch`, N seeds of `balance` in one loop):
+  aggregate speed (all runs' simulated s per wall s), per-run speed and µs per run-tick,
+  for each N of `--batch`;
 - real-time tick lateness p50/p99/p99.9/max and round trip p50/p99 through the virtual
   Mega's pty, with the scheduling mode that actually ran (goal: lateness p99 ≤ 20 µs,
   no missed period on an idle host);
 - `--modes`: bare tick lateness of each scheduling mode (no I/O), to choose the default.
 
 Usage: .venv/bin/python bench/loop.py [--seconds 5] [--controller pid] [--modes]
-       [--lockstep-only] [--parallel 2]
+       [--lockstep-only] [--parallel 2] [--batch 64,256,512] [--batch-seconds 2]
+       [--only-native]
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ def lockstep(backend: str, seconds: float, controller: str, overlap: bool = True
         "speed_x": round(sim / wall, 2),
         "per_tick_us": round(wall / max(n, 1) * 1e6, 1),
         "host_cpu_us_per_tick": round(host_cpu / max(n, 1) * 1e6, 1),
+        # CPU time of this process: on a shared host, the speed the loop itself reaches.
+        "cpu_speed_x": round(sim / host_cpu, 2) if host_cpu > 0 else None,
         "error": res.error,
         "load_avg": os.getloadavg()[0],
     }
@@ -117,6 +123,37 @@ def parallel(n: int, seconds: float, controller: str) -> dict:
         "per_run_speed_x": [r["speed_x"] for r in runs],
         "errors": [r["error"] for r in runs if r["error"]],
         "load_avg": os.getloadavg()[0],
+    }
+
+
+def lockstep_batch(n: int, seconds: float, controller: str) -> dict:
+    from hil.loop.lockstep_batch import NativeBatch, batch_plant, run_lockstep_batch
+
+    base = load_scenario("balance")
+    ticks = round(seconds / base.dt)
+    scs = [base.with_overrides([f"seed={s}"]) for s in range(1, n + 1)]
+    cfg = RigConfig.from_scenario(base, controller=controller)
+    with NativeBatch(n) as b:
+        for rig in b.rigs:
+            rig.configure(cfg)
+        plant = batch_plant(scs)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = run_lockstep_batch(b, plant, ticks, stop_on_fall=False)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim = sum(len(r.builder) for r in res) * base.dt
+    return {
+        "bench": "lockstep_batch_speed",
+        "backend": "native",
+        "controller": controller,
+        "n": n,
+        "sim_s_per_run": ticks * base.dt,
+        "wall_s": round(wall, 3),
+        "speed_x": round(sim / wall, 1),
+        "per_run_speed_x": round(sim / wall / n, 2),
+        "us_per_run_tick": round(wall / (ticks * n) * 1e6, 2),
+        "cpu_speed_x": round(sim / cpu, 1),
+        "load_avg": os.getloadavg()[0],
+        "errors": sum(r.error is not None for r in res),
     }
 
 
@@ -189,12 +226,19 @@ def main() -> int:
     ap.add_argument("--modes", action="store_true")
     ap.add_argument("--lockstep-only", action="store_true", help="skip the real-time run")
     ap.add_argument("--parallel", type=int, default=2, help="virtual harnesses side by side")
+    ap.add_argument("--batch", default="64,256,512", help="batch sizes N ('' for none)")
+    ap.add_argument("--batch-seconds", type=float, default=2.0)
+    ap.add_argument("--only-native", action="store_true", help="native figures only")
     a = ap.parse_args()
     if a.modes:
         for line in modes(a.seconds):
             print(json.dumps(line), flush=True)
         return 0
     print(json.dumps(lockstep("native", a.seconds, a.controller)), flush=True)
+    for n in [int(x) for x in a.batch.split(",") if x.strip()]:
+        print(json.dumps(lockstep_batch(n, a.batch_seconds, a.controller)), flush=True)
+    if a.only_native:
+        return 0
     print(json.dumps(lockstep("virtual", a.seconds, a.controller)), flush=True)
     print(json.dumps(lockstep("virtual", a.seconds, a.controller, overlap=False)), flush=True)
     if a.parallel > 1:

@@ -12,7 +12,7 @@ import csv
 import hashlib
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -258,6 +258,47 @@ class TraceBuilder:
         self._buf[self._n] = row
         self._n += 1
 
+    def extend_columns(self, columns: Mapping[str, Any]) -> None:
+        """Many ticks at once: one equal-length 1-D array per column of `COLUMN_NAMES`
+        (the batched lockstep loop fills its runs' traces column-wise)."""
+        missing = [n for n in COLUMN_NAMES if n not in columns]
+        if missing:
+            raise TraceError(f"missing trace column(s): {', '.join(missing)}")
+        n = len(columns["t"])
+        while self._n + n > self._buf.shape[0]:
+            self._grow()
+        part = self._buf[self._n : self._n + n]
+        for name in COLUMN_NAMES:
+            col = columns[name]
+            if len(col) != n:
+                raise TraceError(f"column {name!r}: length {len(col)} differs from 't' ({n})")
+            part[name] = col
+        self._n += n
+
+    @classmethod
+    def split_columns(
+        cls,
+        columns: dict[str, np.ndarray],
+        lengths: Sequence[int],
+        common: Mapping[str, np.ndarray] | None = None,
+    ) -> list[TraceBuilder]:
+        """One builder per run of runs stored side by side: `columns[name][k, j]` is tick
+        k of run j, which has `lengths[j]` ticks (the batched lockstep loop's layout);
+        `common[name][k]`: a column the same for every run. Each column is transposed
+        once (and dropped from `columns`, so the batch is not held twice); the builders
+        hold slices of the result, no per-row copy."""
+        shared = dict(common or {})
+        by_run: dict[str, np.ndarray] = {}
+        for name in COLUMN_NAMES:
+            if name not in shared:
+                by_run[name] = np.ascontiguousarray(columns.pop(name).T)
+        out: list[TraceBuilder] = []
+        for j, n in enumerate(int(x) for x in lengths):
+            cols = {name: a[:n] for name, a in shared.items()}
+            cols.update({name: a[j, :n] for name, a in by_run.items()})
+            out.append(_ColumnsBuilder(cols, n))
+        return out
+
     def append(self, **values: Any) -> None:
         """One tick by column name; columns not given take their documented fill value."""
         row = list(self._DEFAULT_ROW)
@@ -274,6 +315,36 @@ class TraceBuilder:
         merged = {**self.meta, **(meta or {})}
         part = self._buf[: self._n]
         return Trace({n: part[n].copy() for n in COLUMN_NAMES}, merged)
+
+
+class _ColumnsBuilder(TraceBuilder):
+    """A builder over finished columns (`TraceBuilder.split_columns`): `build` copies
+    them into the Trace; appending first moves them into a row buffer."""
+
+    def __init__(self, columns: dict[str, np.ndarray], n: int) -> None:
+        self._cols: dict[str, np.ndarray] | None = columns
+        self._n = n
+        self.meta = {}
+
+    def _rows(self) -> None:
+        if self._cols is not None:
+            cols, self._cols = self._cols, None
+            self._buf = np.empty(max(self._n, 1), dtype=_ROW_DTYPE)
+            for name in COLUMN_NAMES:
+                self._buf[name][: self._n] = cols[name]
+
+    def append_row(self, row: tuple[Any, ...]) -> None:
+        self._rows()
+        super().append_row(row)
+
+    def extend_columns(self, columns: Mapping[str, Any]) -> None:
+        self._rows()
+        super().extend_columns(columns)
+
+    def build(self, meta: Mapping[str, Any] | None = None) -> Trace:
+        if self._cols is None:
+            return super().build(meta)
+        return Trace(self._cols, {**self.meta, **(meta or {})})
 
 
 # -- MCAP -----------------------------------------------------------------------------------

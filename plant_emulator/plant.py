@@ -253,7 +253,8 @@ class Plant:
             a = t0 + s * h
             b = a + h
             if rig:
-                V = core.bridge_voltage(u, a, b, c, FLOAT)
+                # The average model's voltage is bridge_voltage's own `avg` branch.
+                V = core.bridge_voltage(u, a, b, c, FLOAT) if c.pwm_switched else c.Vs * u
             tau = tau_rough
             for p0, p1, mag in pulses:
                 tau += mag * core.pulse_overlap(a, b, p0, p1, FLOAT) / h
@@ -261,7 +262,7 @@ class Plant:
                 f, th, thd, phd, i, x, xd, V, Vd, tau, ks, fallen, h, c, FLOAT
             )
             if rig:
-                _, _, lim, dlim = core.rig_outputs(phd, i, xd, V, Vd, ks, c, FLOAT)
+                lim, dlim = core.limit_flags(phd, i, xd, V, Vd, ks, c, FLOAT)
                 cur_lim = cur_lim or lim
                 drive_sat = drive_sat or dlim
             else:
