@@ -49,7 +49,9 @@ COLUMNS: tuple[ColumnSpec, ...] = (
     ColumnSpec("duty_drive", "f8", "-", 0.0, "drive duty applied this tick, [-1, 1]"),
     ColumnSpec("sat", "i8", "bitmask", 0, "1 duty, 2 current limit, 4 flywheel speed, 8 drive"),
     ColumnSpec("fallen", "i8", "bool", 0, "1 once the robot is lying down (terminal)"),
-    ColumnSpec("fw_cycles", "i8", "cycles", -1, "firmware compute cycles of its last step"),
+    ColumnSpec(
+        "fw_cycles", "i8", "cycles", -1, "firmware busy cycles of its previous period (ACTUATOR)"
+    ),
     ColumnSpec("fw_status", "i8", "bitmask", 0, "firmware status flags from the ACTUATOR frame"),
     ColumnSpec("lateness", "f8", "s", math.nan, "host tick wake-up lateness (wall clock)"),
     ColumnSpec("rtt", "f8", "s", math.nan, "SENSOR->ACTUATOR round trip"),
