@@ -57,8 +57,8 @@ typedef struct {
     int32_t m[CTL_RB_NI][CTL_RB_NF];   /* centres, Q2.29 (rad, rad/s) */
     int32_t v[CTL_RB_NI][CTL_RB_NF];   /* widths, Q2.29 */
     int32_t r[CTL_RB_NI][CTL_RB_NF];   /* recurrent weights, r·2^34 (rad/(N·m)) */
-    int16_t w[CTL_RB_NI][CTL_RB_NF];   /* 1/v, Q6.9, tracked by Newton steps */
-    int16_t y_prev;                    /* y(N-1), Q7.8 N·m */
+    int16_t w[CTL_RB_NI][CTL_RB_NF];   /* 1/v, Q6.9: a Newton step when v moved little, else the table reciprocal */
+    int16_t y_prev;                    /* y(N-1), Q4.11 N·m (saturates at ±16) */
     uint8_t set;                       /* initial-value set: 0 simulation, 1 experimental */
     uint8_t adapt;                     /* bit mask of enabled laws: 1 q, 2 m, 4 v, 8 r */
     uint8_t amortise;                  /* 0 every period; 1 q + one of m/v/r (3·dt); 2 one of q/m/v/r (4·dt);
