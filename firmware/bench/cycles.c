@@ -407,6 +407,18 @@ int main(void)
         for (uint8_t s = 23; s <= 30; ++s)
             for (int32_t v = (1L << s) - (s > 23 ? 40 : 0); v <= (1L << s) + 40; ++v)
                 bad += ribtc_recip_w(v) != ribtc_recip_w_ref(v);
+        /* and v_floor's high-word floor from the float's bits against its soft-float
+         * reference: strided floats of [2^-14, 4) plus each binade's edges (and the
+         * patterns the reference keeps: ≤ 0, ≥ 4, NaN, inf, denormals) */
+        for (uint16_t se = 0; se < 512u; ++se)
+            for (uint32_t mant = 0; mant < (1ul << 23);
+                 mant += (mant < 8u || mant >= (1ul << 23) - 8u) ? 1u : 8191u) {
+                union {
+                    uint32_t u;
+                    float f;
+                } x = {((uint32_t)se << 23) | mant};
+                bad += ribtc_v_lo(x.f) != ribtc_v_lo_ref(x.f);
+            }
         put_s("rb_recip_mismatch ");
         put_u(bad);
         put_c('\r');

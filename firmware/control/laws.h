@@ -37,6 +37,10 @@ void ribtc_adapt_c(ctl_ribtc_t *p);
  * pseudo-float reference it must equal (tests/firmware/test_control_laws.c). */
 int16_t ribtc_recip_w(int32_t v_st);
 int16_t ribtc_recip_w_ref(int32_t v_st);
+/* v_floor as the high-word floor of v (Q2.13, rounded up): bits only, and the
+ * soft-float reference it equals (host and on-chip checks) */
+int16_t ribtc_v_lo(float v_floor);
+int16_t ribtc_v_lo_ref(float v_floor);
 /* The output phase's integer forward pass (x_r, d, b, Γ, b·ψ; returns y in Q.20):
  * the C definition, and on the AVR its assembly implementation plus the whole step on
  * the C pass (the bench's on-chip reference, firmware/bench/cycles.c). */

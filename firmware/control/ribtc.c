@@ -83,12 +83,52 @@ static int16_t recip_w(int32_t v_st)
     return fx_from_float(1.0f / v, 512.0f);
 }
 
-/* v_floor as a high word, rounded up so that v ≥ v_floor holds exactly */
-static int16_t rb_v_lo(const ctl_ribtc_t *p)
+/* v_floor as a high word, rounded up so that v ≥ v_floor holds exactly. The reference
+ * form (two soft-float multiplies, a conversion and a compare: ~450 cycles on the AVR,
+ * once per v update); kept for the host self-check of rb_v_lo. */
+int16_t ribtc_v_lo_ref(float v_floor)
 {
-    int16_t lo = fx_from_float(p->v_floor, 8192.0f);
-    return (float)lo < p->v_floor * 8192.0f ? (int16_t)(lo + 1) : lo;
+    int16_t lo = fx_from_float(v_floor, 8192.0f);
+    return (float)lo < v_floor * 8192.0f ? (int16_t)(lo + 1) : lo;
 }
+
+/* ribtc_v_lo_ref from the float's bits. For a positive normal x < 4 (biased exponent
+ * 1..128), x·8192 = M·2^-k exactly with M the 24-bit mantissa and k = 137 - E ≥ 9, and
+ * the reference is ceil(x·8192): the nearest integer when x·8192 is one, else rounding
+ * to nearest then +1 when that fell below (x·8192 < 32767.5: no saturation). Every
+ * other pattern (≤ 0, NaN, inf, denormal, ≥ 4) takes the reference. */
+int16_t ribtc_v_lo(float v_floor)
+{
+    union {
+        float f;
+        uint32_t u;
+    } c = {v_floor};
+    const uint8_t e = fx_f32_exp(c.u);
+    if ((c.u >> 31) || e == 0u || e > 128u) return ribtc_v_lo_ref(v_floor);
+    uint8_t k = (uint8_t)(137u - e); /* 9 .. 136 */
+    if (k >= 24u) return 1;          /* 0 < x·8192 < 1 */
+    const uint32_t mant = (c.u & 0x7FFFFFul) | 0x800000ul;
+    /* M >> k with the bits shifted out OR-ed into rem: one byte step (k ≥ 9, so M >> 8
+     * or M >> 16 fits 16 bits), then ≤ 7 single steps on 16 bits */
+    uint16_t h;
+    uint8_t rem;
+    if (k >= 16u) {
+        rem = (uint8_t)((uint16_t)mant != 0u);
+        h = (uint16_t)(mant >> 16);
+        k = (uint8_t)(k - 16u);
+    } else {
+        rem = (uint8_t)((uint8_t)mant != 0u);
+        h = (uint16_t)(mant >> 8);
+        k = (uint8_t)(k - 8u);
+    }
+    while (k--) {
+        rem |= (uint8_t)(h & 1u);
+        h >>= 1;
+    }
+    return (int16_t)(h + rem);
+}
+
+static int16_t rb_v_lo(const ctl_ribtc_t *p) { return ribtc_v_lo(p->v_floor); }
 
 static float unit_scale(const ctl_ribtc_t *p) { return p->set ? 1.0f / DEG : 1.0f; }
 

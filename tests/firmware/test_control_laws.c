@@ -227,6 +227,26 @@ static void test_ribtc_recip_w_specialised_equals_reference(void **st)
     assert_int_equal(bad, 0);
 }
 
+static void test_ribtc_v_lo_bits_equals_reference(void **st)
+{
+    /* every float of the settable range of v_floor [0.02, 1] and around it (2^-6 .. 2,
+     * the bit path runs up to 4), then every exponent and sign strided (the
+     * patterns the reference takes, NaN, inf, denormals) */
+    (void)st;
+    uint32_t bad = 0;
+    union {
+        uint32_t u;
+        float f;
+    } x;
+    for (x.f = 0x1p-6f; x.f < 2.0f; x.u++) bad += ribtc_v_lo(x.f) != ribtc_v_lo_ref(x.f);
+    for (uint32_t se = 0; se < 512u; ++se)
+        for (uint32_t mant = 0; mant < (1u << 23); mant += (mant < 16u || mant >= (1u << 23) - 16u) ? 1u : 4093u) {
+            x.u = (se << 23) | mant;
+            bad += ribtc_v_lo(x.f) != ribtc_v_lo_ref(x.f);
+        }
+    assert_int_equal(bad, 0);
+}
+
 static void test_from_float_p2_fast_equals_reference(void **st)
 {
     /* every exponent and sign, each with a mantissa stride plus its first and last 64
@@ -501,6 +521,7 @@ int main(void)
         cmocka_unit_test(test_ribtc_adaptation_bounded_with_large_errors),
         cmocka_unit_test(test_ribtc_adapts_all_four_laws),
         cmocka_unit_test(test_ribtc_recip_w_specialised_equals_reference),
+        cmocka_unit_test(test_ribtc_v_lo_bits_equals_reference),
         cmocka_unit_test(test_from_float_p2_fast_equals_reference),
         cmocka_unit_test(test_output_clamp_equals_float_compares),
         cmocka_unit_test(test_adapt_is_the_second_half_of_the_step),
