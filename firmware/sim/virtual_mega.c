@@ -636,9 +636,14 @@ static void pc_reset(void)
 	}
 }
 
+// The RESET pin (the board's DTR pulse on open, the lockstep host's reset op): an
+// external reset, so MCUSR reads EXTRF as on the chip (it keeps its bits until software
+// clears them, and the firmware clears them at boot). avr_reset leaves MCUSR clear, which
+// made such a reset report cause 0x00 in HELLO, like no known reset source.
 static void chip_reset(void)
 {
 	avr_reset(avr);
+	avr_regbit_setto(avr, avr->reset_flags.extrf, 1);
 	pc_reset();
 	avr->pc = avr->reset_pc;
 	rx_tx_reset();

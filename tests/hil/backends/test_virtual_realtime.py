@@ -15,6 +15,7 @@ from hil.protocol import Actuator, Status
 
 REPO = Path(__file__).resolve().parents[3]
 FW = REPO / "firmware" / "build" / "bicycle_fw.elf"
+RESET_EXTERNAL = 0x02  # MCUSR EXTRF (docs/protocol.md, HELLO reset_cause)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -27,6 +28,9 @@ def test_open_configure_arm_disarm_close() -> None:
     assert isinstance(rig, VirtualRealtimeRig) and rig.mode == "realtime"
     with rig:
         assert rig.hello is not None and rig.build_id
+        # Opening the pty pulses the board's DTR: an external reset, as MCUSR says on the
+        # chip (EXTRF), not "no cause" (0x00) nor power-on.
+        assert rig.hello.reset_cause == RESET_EXTERNAL
         assert rig.describe()["harness_sched"].startswith(("SCHED_FIFO", "SCHED_OTHER"))
         acks = rig.configure(RigConfig(controller="pid", controller_id=0, lean_limit=0.3))
         assert all(a.ok for a in acks)
