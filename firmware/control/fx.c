@@ -168,7 +168,7 @@ int32_t fx_i32_from_float_p2(float x, uint8_t sh)
 
 fx_kmul_t fx_kmul_from_coef(fx_coef_t k)
 {
-    fx_kmul_t r = {k.c, 0, 0, 0, 0};
+    fx_kmul_t r = {k.c, 0, 0, 0, 0, 0};
     if (k.sh == FX_COEF_ONE) {
         r.kind = 1;
         return r;
@@ -181,6 +181,7 @@ fx_kmul_t fx_kmul_from_coef(fx_coef_t k)
     r.bytes = k.sh >= 8u;
     r.bits = (uint8_t)(k.sh & 7u);
     if (!r.bytes) r.bits = k.sh;
+    r.m = r.bits ? (uint8_t)(1u << (8u - r.bits)) : 0u;
     return r;
 }
 

@@ -327,6 +327,7 @@ typedef struct {
     uint8_t bytes; /* sh ≥ 8: one byte move */
     uint8_t bits;  /* sh mod 8 when bytes, else sh */
     uint8_t kind;  /* 0 general, 1 k = 1 exactly, 2 sh = 0 (round on bit 15) */
+    uint8_t m;     /* 2^(8 − bits) for bits ≥ 1 (the bit shift as a multiply), 0 for bits = 0 */
 } fx_kmul_t;
 
 fx_kmul_t fx_kmul_from_coef(fx_coef_t k);
@@ -394,6 +395,47 @@ static inline int32_t fx_mul32u16_hi(int32_t a, uint16_t c, uint8_t *b1)
 static inline int32_t fx_mul32u16_hi(int32_t a, uint16_t c, uint8_t *b1) { return fx_mul32u16_hi_c(a, c, b1); }
 #endif
 
+/* s >> (8 − log2 m) (arithmetic) for m = 2^1 .. 2^7, i.e. a right shift by 1..7 bits:
+ * floor(s·m / 2^8), bytes 1..4 of the 40-bit product s·m. On the AVR four inline
+ * multiplies, 21 cycles whatever the count, where avr-gcc's loop of single int32
+ * shifts costs 7 cycles a bit (49 for 7). The host shifts. */
+#ifdef __AVR__
+static inline int32_t fx_asr_by_mul(int32_t s, uint8_t m, uint8_t bits)
+{
+    (void)bits;
+    int32_t r;
+    uint8_t z;
+    /* byte k of s times m lands in bytes k, k+1 of the product; byte 0 is dropped
+     * (only lo(s0·m) goes there, so no carry is lost); the top byte is signed (plain MUL, any registers, then the sign). */
+    __asm__("mul   %D2, %3\n\t" /* s3·m -> bytes 3, 4 (result bytes 2, 3) */
+            "movw  %C0, r0\n\t"
+            "sbrc  %D2, 7\n\t"  /* s3 signed: s3·m − 2^8·m, i.e. m off result byte 3 */
+            "sub   %D0, %3\n\t"
+            "mul   %B2, %3\n\t" /* s1·m -> bytes 1, 2 (result 0, 1) */
+            "movw  %A0, r0\n\t"
+            "mul   %A2, %3\n\t" /* s0·m: high byte -> byte 1 (result 0) */
+            "clr   %1\n\t"
+            "add   %A0, r1\n\t"
+            "adc   %B0, %1\n\t"
+            "adc   %C0, %1\n\t"
+            "adc   %D0, %1\n\t"
+            "mul   %C2, %3\n\t" /* s2·m -> bytes 2, 3 (result 1, 2) */
+            "add   %B0, r0\n\t"
+            "adc   %C0, r1\n\t"
+            "adc   %D0, %1\n\t"
+            "clr   __zero_reg__"
+            : "=&r"(r), "=&r"(z)
+            : "r"(s), "r"(m));
+    return r;
+}
+#else
+static inline int32_t fx_asr_by_mul(int32_t s, uint8_t m, uint8_t bits)
+{
+    (void)m;
+    return s >> bits;
+}
+#endif
+
 static inline int32_t fx_kmul(int32_t a, fx_kmul_t k)
 {
     if (k.kind == 1u) return a;
@@ -402,7 +444,7 @@ static inline int32_t fx_kmul(int32_t a, fx_kmul_t k)
     if (k.kind == 2u) return s + (int32_t)(b1 >> 7);
     s += (int32_t)k.rnd;
     if (k.bytes) s >>= 8;
-    for (uint8_t n = k.bits; n; --n) s >>= 1;
+    if (k.m) s = fx_asr_by_mul(s, k.m, k.bits);
     return s;
 }
 

@@ -110,7 +110,7 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
         int32_t err = fx_sub_sat32(th_incl, e->incl_model);
         int32_t rate = fx_sub_sat32(gyro, e->bias);
         /* dt·rate: Q27 -> Q28 is ×2, so the factor is 2·dt = 0.003 = 50 332·2^-24 */
-        static const fx_kmul_t k_dt2 = {50332u, 128u, 1u, 0u, 0u};
+        static const fx_kmul_t k_dt2 = {50332u, 128u, 1u, 0u, 0u, 0u};
         e->theta = fx_add_sat32(e->theta, fx_add_sat32(fx_kmul(rate, k_dt2), fx_kmul(err, e->k_wcdt)));
         e->bias = fx_sub_sat32(e->bias, fx_kmul(err, e->k_bias));
         o.meas.theta = fx_to_float_p2(e->theta, 28);
