@@ -24,7 +24,7 @@ RAM_BUDGET = 0.75  # of RAM, stack estimate included
 # few registers; 16 bytes each covers avr-libc's soft-float entry points.
 UNKNOWN_CALLEE_BYTES = 16
 # Indirect calls (icall/eicall) in the runtime go through rt_io_t to these HAL functions.
-INDIRECT_TARGETS = ("emit", "select_source")
+INDIRECT_TARGETS = ("emit", "emit_actuator", "select_source")
 
 AVRDUDE_BAUD = 115200
 

@@ -68,6 +68,16 @@ static uint8_t emit(void *ctx, const uint8_t *frame, uint8_t len)
     return uart_write(frame, len);
 }
 
+/* The period's ACTUATOR straight into the transmit ring: one fused CRC + COBS pass,
+ * no frame buffer and no copy (uart_write's). */
+static uint8_t emit_actuator(void *ctx, const proto_actuator_t *a)
+{
+    (void)ctx;
+    if (uart_tx_free() < PROTO_ACTUATOR_FRAME) return 0;
+    uart_tx_commit(proto_encode_actuator_ring(a, (uint8_t *)uart_tx_buf, uart_tx_head));
+    return 1;
+}
+
 static uint8_t select_source(void *ctx, uint8_t source)
 {
     (void)ctx;
@@ -80,7 +90,7 @@ int main(void)
     uart_init();
     tick_init();
     encoder_init();
-    const rt_io_t io = {emit, select_source, 0};
+    const rt_io_t io = {emit, select_source, 0, emit_actuator};
     /* A reset can cut a frame mid-transmission (the host opening the port resets the
      * board): a lone delimiter first ends that fragment on the host's side, so the
      * boot HELLO is not glued to it and lost as one bad-CRC frame. */

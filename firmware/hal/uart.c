@@ -21,7 +21,8 @@ volatile uint8_t uart_rx_buf[UART_RX_SIZE];
 volatile uint8_t uart_rx_head, uart_rx_tail; /* head: ISR only, tail: main only */
 volatile uint8_t uart_rx_delims;             /* 0x00 bytes stored, wrapping: ISR only */
 volatile uint8_t uart_rx_losses;
-volatile uint8_t uart_tx_buf[UART_TX_SIZE];
+/* 256-aligned: proto_encode_actuator_ring walks it by the pointer's low byte. */
+volatile uint8_t uart_tx_buf[UART_TX_SIZE] __attribute__((aligned(256)));
 volatile uint8_t uart_tx_head, uart_tx_tail; /* head: main only, tail: ISR only */
 #ifdef RT_PROFILE
 volatile uint8_t uart_prof_rx, uart_prof_tx;
@@ -216,12 +217,17 @@ uint8_t uart_write(const uint8_t *data, uint8_t len)
     if ((uint16_t)used + len > UART_TX_SIZE - 1u) return 0;
     volatile uint8_t *dst = uart_tx_buf;
     for (const uint8_t *end = data + len; data != end; data++) dst[h++] = *data;
-    uart_tx_head = h;
+    uart_tx_commit(h);
+    return 1;
+}
+
+void uart_tx_commit(uint8_t head)
+{
+    uart_tx_head = head; /* volatile: after the bytes it publishes */
     uint8_t sreg = SREG; /* UCSR0B is not bit-addressable and the ISR clears UDRIE0 */
     cli();
     UCSR0B |= _BV(UDRIE0);
     SREG = sreg;
-    return 1;
 }
 
 uint8_t uart_take_rx_losses(void)

@@ -31,6 +31,16 @@ static inline uint8_t uart_rx_ready(uint8_t delims_seen)
 }
 /* Queue a whole frame, or nothing if it does not fit: returns 1 if queued. */
 uint8_t uart_write(const uint8_t *data, uint8_t len);
+/* Zero-copy transmit: the ring (256-aligned, so an index is the low address byte)
+ * and its head, where the next frame may be written directly when uart_tx_free()
+ * says it fits; uart_tx_commit(new_head) then hands the bytes to the UDRE ISR. */
+extern volatile uint8_t uart_tx_buf[UART_TX_SIZE];
+extern volatile uint8_t uart_tx_head, uart_tx_tail;
+static inline uint8_t uart_tx_free(void)
+{
+    return (uint8_t)(UART_TX_SIZE - 1u - (uint8_t)(uart_tx_head - uart_tx_tail));
+}
+void uart_tx_commit(uint8_t head);
 /* Bytes lost since the previous call (hardware overrun, framing error, ring full). */
 uint8_t uart_take_rx_losses(void);
 #ifdef RT_PROFILE

@@ -289,6 +289,109 @@ uint8_t proto_encode_actuator(const proto_actuator_t *a, uint8_t *out)
     return cobs_in_place(out, HDR + LEN_ACTUATOR + CRC_LEN);
 }
 
+/* One CRC-16 step (the table loop of proto_crc16), for the fused encoder below. */
+static inline uint16_t crc_step(uint16_t crc, uint8_t b)
+{
+    uint8_t i = (uint8_t)((crc >> 8) ^ b);
+#ifdef __AVR__
+    return (uint16_t)(((uint16_t)(uint8_t)((uint8_t)crc ^ pgm_read_byte(&crc_hi[i])) << 8) |
+                      pgm_read_byte(&crc_lo[i]));
+#else
+    return (uint16_t)((uint16_t)(crc << 8) ^ crc_tab[i]);
+#endif
+}
+
+/* One payload byte through COBS into the ring: a zero closes the block whose code
+ * byte sits at *at (the code is the block's length + 1), a non-zero byte is stored. */
+#define COBS_PUT(ring, b, at, w, code)                                                         \
+    do {                                                                                       \
+        if ((b) == 0) {                                                                        \
+            (ring)[at] = (code);                                                               \
+            (at) = (w)++;                                                                      \
+            (code) = 1;                                                                        \
+        } else {                                                                               \
+            (ring)[(w)++] = (b);                                                               \
+            (code)++;                                                                          \
+        }                                                                                      \
+    } while (0)
+
+/* CRC-16/CCITT-FALSE of the two header bytes (PROTO_VERSION, MSG_ACTUATOR) from 0xFFFF:
+ * where every ACTUATOR's CRC starts after them (pinned by the vectors and by
+ * tests/firmware/test_protocol_actuator.c). */
+#define CRC_ACTUATOR_HDR 0x1E5Du
+_Static_assert(PROTO_VERSION == 1u && MSG_ACTUATOR == 3, "CRC_ACTUATOR_HDR is the CRC of {0x01, 0x03}");
+
+uint8_t proto_encode_actuator_ring(const proto_actuator_t *a, uint8_t *ring, uint8_t head)
+{
+    uint8_t at = head, w = (uint8_t)(head + 1u), code = 1;
+    /* the header: two non-zero bytes, CRC precomputed */
+    ring[w++] = PROTO_VERSION;
+    ring[w++] = MSG_ACTUATOR;
+    code = 3;
+    uint8_t hi = (uint8_t)(CRC_ACTUATOR_HDR >> 8), lo = (uint8_t)CRC_ACTUATOR_HDR;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    const uint8_t *src = (const uint8_t *)a; /* the wire layout (asserted above) */
+#else
+    uint8_t fields[LEN_ACTUATOR];
+    ACTUATOR_FIELDS(fields, a);
+    const uint8_t *src = fields;
+#endif
+#ifdef __AVR__
+    if (((uint16_t)ring & 0xFFu) == 0u) {
+        /* 256-aligned ring: Y walks it by its low byte only (inc YL wraps with the
+         * index), Z is the table index of lpm. Per field byte: CRC 11 cycles, COBS
+         * 5 (non-zero) or 8 (zero), loop 3. */
+        uint8_t *wp = ring + w;
+        uint8_t n = LEN_ACTUATOR, b;
+        __asm__ volatile("1: ld   %[b], %a[s]+\n"
+                         "   mov  r30, %[b]\n"
+                         "   eor  r30, %[hi]\n"
+                         "   ldi  r31, hi8(%[th])\n"
+                         "   lpm  %[hi], Z\n"
+                         "   eor  %[hi], %[lo]\n"
+                         "   ldi  r31, hi8(%[tl])\n"
+                         "   lpm  %[lo], Z\n"
+                         "   tst  %[b]\n"
+                         "   breq 2f\n"
+                         "   st   %a[w], %[b]\n"
+                         "   inc  %A[w]\n"
+                         "   inc  %[code]\n"
+                         "   dec  %[n]\n"
+                         "   brne 1b\n"
+                         "   rjmp 3f\n"
+                         "2: mov  r30, %[at]\n" /* zero: the block's code byte into ring[at] */
+                         "   mov  r31, %B[w]\n"
+                         "   st   Z, %[code]\n"
+                         "   mov  %[at], %A[w]\n"
+                         "   inc  %A[w]\n"
+                         "   ldi  %[code], 1\n"
+                         "   dec  %[n]\n"
+                         "   brne 1b\n"
+                         "3:\n"
+                         : [b] "=&r"(b), [s] "+x"(src), [w] "+b"(wp), [hi] "+r"(hi), [lo] "+r"(lo),
+                           [code] "+d"(code), [at] "+r"(at), [n] "+r"(n)
+                         : [th] "i"(crc_hi), [tl] "i"(crc_lo)
+                         : "r30", "r31", "memory");
+        w = (uint8_t)(uint16_t)wp;
+    } else
+#endif
+    {
+        for (uint8_t i = 0; i < LEN_ACTUATOR; i++) {
+            uint8_t b = src[i];
+            uint16_t crc = crc_step((uint16_t)(((uint16_t)hi << 8) | lo), b);
+            hi = (uint8_t)(crc >> 8);
+            lo = (uint8_t)crc;
+            COBS_PUT(ring, b, at, w, code);
+        }
+    }
+    /* the CRC, little-endian, then the last code byte and the delimiter */
+    COBS_PUT(ring, lo, at, w, code);
+    COBS_PUT(ring, hi, at, w, code);
+    ring[at] = code;
+    ring[w++] = 0x00;
+    return w;
+}
+
 static int str_field(const uint8_t *p, uint8_t avail, char *dst, uint8_t max)
 {
     if (avail < 1) return -1;

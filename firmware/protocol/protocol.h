@@ -176,6 +176,16 @@ uint8_t proto_encode(const proto_msg_t *msg, uint8_t *out);
  * frame of every period). */
 uint8_t proto_encode_actuator(const proto_actuator_t *a, uint8_t *out);
 
+/* Bytes on the wire of an ACTUATOR frame: code byte, 22 payload bytes, delimiter. */
+#define PROTO_ACTUATOR_FRAME 24u
+/* proto_encode_actuator's frame written straight into a 256-byte transmit ring from
+ * index `head` on (indices wrap as uint8_t; the caller has checked that
+ * PROTO_ACTUATOR_FRAME bytes are free there): one pass computes the CRC and the COBS
+ * codes together, with no intermediate frame and no copy. Returns the index after the
+ * delimiter, i.e. head + PROTO_ACTUATOR_FRAME. On the AVR a 256-aligned ring takes an
+ * assembly loop (the ring's low address byte is the index). */
+uint8_t proto_encode_actuator_ring(const proto_actuator_t *a, uint8_t *ring, uint8_t head);
+
 /* Decode one frame (COBS bytes without the delimiter), in place: `frame` is
  * overwritten. Fills *msg and returns PROTO_OK, or the reason it was dropped. */
 proto_err_t proto_decode_frame(uint8_t *frame, uint8_t len, proto_msg_t *msg);

@@ -35,7 +35,7 @@ size_t host_rig_size(void) { return sizeof(host_rig_t); }
 void host_rig_init(host_rig_t *h, uint8_t reset_cause)
 {
     memset(h, 0, sizeof *h);
-    const rt_io_t io = {host_emit, 0, h};
+    const rt_io_t io = {host_emit, 0, h, 0}; /* ACTUATOR through host_emit too */
     rt_init(&h->rt, reset_cause, &io);
 }
 

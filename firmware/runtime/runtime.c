@@ -277,9 +277,16 @@ void rt_report(rt_t *rt, uint32_t cycles, uint32_t missed, int16_t duty_lean, in
     rt->sticky = 0;
     proto_actuator_t a = {rt->seq, duty_lean, duty_drive, st, cycles, rt->tau, rt->out_cycles};
     rt->out_cycles = 0;
-    /* the one frame of every period: its own encoder (proto_encode's bytes) */
-    uint8_t n = proto_encode_actuator(&a, rt->tx);
-    if (!rt->io.emit(rt->io.ctx, rt->tx, n)) rt->sticky |= PROTO_ST_TX_DROP;
+    /* the one frame of every period: its own encoder (proto_encode's bytes), into the
+     * HAL's transmit ring when it takes it that way */
+    uint8_t queued;
+    if (rt->io.emit_actuator) {
+        queued = rt->io.emit_actuator(rt->io.ctx, &a);
+    } else {
+        uint8_t n = proto_encode_actuator(&a, rt->tx);
+        queued = rt->io.emit(rt->io.ctx, rt->tx, n);
+    }
+    if (!queued) rt->sticky |= PROTO_ST_TX_DROP;
     if (rt->new_fault) {
         rt->new_fault = 0;
         emit_fault(rt, rt->fault, rt->fault_detail);

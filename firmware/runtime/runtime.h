@@ -42,6 +42,11 @@ typedef struct {
      * NULL: only HIL is then available. */
     uint8_t (*select_source)(void *ctx, uint8_t source);
     void *ctx;
+    /* Optional (NULL: the ACTUATOR goes through emit like every frame): queue the
+     * period's ACTUATOR from its fields, so that the HAL can encode it straight into
+     * its transmit ring (proto_encode_actuator_ring) instead of into rt->tx and then
+     * copy it. Same bytes on the wire; 1 if queued, 0 if dropped. */
+    uint8_t (*emit_actuator)(void *ctx, const proto_actuator_t *a);
 } rt_io_t;
 
 typedef struct {

@@ -40,6 +40,22 @@ static uint8_t sink_emit(void *ctx, const uint8_t *frame, uint8_t len)
     return 1;
 }
 
+/* The ACTUATOR as the AVR HAL queues it: encoded straight into a 256-byte transmit
+ * ring (proto_encode_actuator_ring) whose head keeps running, so frames cross the
+ * wrap; the ring's bytes then go through the same decoding sink. */
+static uint8_t sink_ring[256];
+static uint8_t sink_ring_head;
+static uint8_t sink_emit_actuator(void *ctx, const proto_actuator_t *a)
+{
+    sink_t *s = ctx;
+    if (s->refuse) return 0;
+    uint8_t h = sink_ring_head, frame[PROTO_ACTUATOR_FRAME];
+    sink_ring_head = proto_encode_actuator_ring(a, sink_ring, h);
+    assert_int_equal((uint8_t)(sink_ring_head - h), PROTO_ACTUATOR_FRAME);
+    for (uint8_t i = 0; i < PROTO_ACTUATOR_FRAME; i++) frame[i] = sink_ring[(uint8_t)(h + i)];
+    return sink_emit(ctx, frame, PROTO_ACTUATOR_FRAME);
+}
+
 static uint8_t real_ok = 1;
 static uint8_t sink_source(void *ctx, uint8_t source)
 {
@@ -59,7 +75,7 @@ static rig_t *rig_new(uint8_t reset_cause)
     static rig_t r;
     memset(&r, 0, sizeof r);
     proto_decoder_init(&r.sink.dec);
-    rt_io_t io = {sink_emit, sink_source, &r.sink};
+    rt_io_t io = {sink_emit, sink_source, &r.sink, sink_emit_actuator};
     rt_init(&r.rt, reset_cause, &io);
     return &r;
 }
