@@ -111,7 +111,9 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
         int32_t rate = fx_sub_sat32(gyro, e->bias);
         /* dt·rate: Q27 -> Q28 is ×2, so the factor is 2·dt = 0.003 = 50 332·2^-24 */
         static const fx_kmul_t k_dt2 = {50332u, 128u, 1u, 0u, 0u, 0u};
-        e->theta = fx_add_sat32(e->theta, fx_add_sat32(fx_kmul(rate, k_dt2), fx_kmul(err, e->k_wcdt)));
+        /* A plain add: |rate|, |err| <= 2^31 and the factors are 0.003 and wc·dt <=
+         * 100·0.0015 = 0.15 (est_set_param's bound), so |sum| <= 0.153·2^31 + 1. */
+        e->theta = fx_add_sat32(e->theta, fx_kmul(rate, k_dt2) + fx_kmul(err, e->k_wcdt));
         e->bias = fx_sub_sat32(e->bias, fx_kmul(err, e->k_bias));
         o.meas.theta = fx_to_float_p2(e->theta, 28);
         o.meas.theta_dot = fx_to_float_p2(rate, 27);
@@ -125,8 +127,10 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
     e->wheel = fx_add_sat32(e->wheel, fx_kmul(fx_sub_sat32(w_raw, e->wheel), e->k_wheel));
     o.wheel_speed_q16 = fx_kmul(e->wheel, e->k_bemf);
 
-    /* mm_int >> 8: rad·2^24 -> 2^16, a byte move */
-    int32_t shift = fx_add_sat32(fx_kmul(e->wheel, e->k_mmkp), e->mm_int >> 8);
+    /* mm_int >> 8: rad·2^24 -> 2^16, a byte move. A plain add: |wheel| <= 2^31 and
+     * mm_kp <= 0.1 (est_set_param), so |mm_kp·wheel| <= 0.1·2^31 + 1, and
+     * |mm_int >> 8| <= 2^23: |sum| < 0.11·2^31. */
+    int32_t shift = fx_kmul(e->wheel, e->k_mmkp) + (e->mm_int >> 8);
     int32_t lim = e->mm_lim_q16;
     /* Conditional integration: stop winding up while the shift is clamped the same way. */
     if (!((shift >= lim && e->wheel > 0) || (shift <= -lim && e->wheel < 0)))
@@ -140,8 +144,11 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
         e->theta_ref_bits = r.u;
         e->theta_ref_q28 = fx_i32_from_float_p2(theta_ref, 28);
     }
-    /* |shift| <= 0.1745 rad, so the Q16 -> Q28 shift cannot overflow */
-    o.meas.theta_ref = fx_to_float_p2(fx_sub_sat32(e->theta_ref_q28, shift * 4096), 28);
+    /* |shift| <= mm_ref_max <= 0.1745 rad (est_set_param), so the Q16 -> Q28 shift
+     * cannot overflow (|shift·4096| <= 0.1745·2^28 < 2^26), and the difference is a
+     * plain subtract: |theta_ref_q28| <= 2^30 (fx_i32_from_float_p2 saturates there),
+     * so |difference| < 2^30 + 2^26 < 2^31. */
+    o.meas.theta_ref = fx_to_float_p2(e->theta_ref_q28 - shift * 4096, 28);
     return o;
 }
 
