@@ -1,6 +1,7 @@
 #include "runtime/actuation.h"
 
 #include "runtime/convert.h"
+#include "runtime/sat.h"
 #include "runtime/runtime.h"
 
 static uint32_t float_bits(float x)
@@ -80,16 +81,16 @@ static int32_t drive_step(act_t *a, int32_t enc, float x_ref)
         a->enc_prev = enc;
         a->primed = 1;
     }
-    int32_t dx = fx_sub_sat32(enc, a->enc_prev);
+    int32_t dx = rt_sub_sat32(enc, a->enc_prev);
     a->enc_prev = enc;
     dx = clamp32(dx, 32767); /* counts per period; the wheel does < 100 */
     int32_t vraw = dx * 65536;
-    a->v_f = fx_add_sat32(a->v_f, fx_kmul(fx_sub_sat32(vraw, a->v_f), a->k_f));
+    a->v_f = rt_add_sat32(a->v_f, fx_kmul(rt_sub_sat32(vraw, a->v_f), a->k_f));
     int32_t x_q8 = clamp32(enc, 0x7FFFFF) * 256;
-    int32_t e = fx_sub_sat32(a->x_ref_q8, x_q8);
-    a->integ = clamp32(fx_add_sat32(a->integ, fx_kmul(e, a->k_i)), a->i_limit_q24);
-    int32_t u = fx_add_sat32(fx_kmul(e, a->k_p), a->integ / 256);
-    u = fx_sub_sat32(u, fx_kmul(a->v_f, a->k_d));
+    int32_t e = rt_sub_sat32(a->x_ref_q8, x_q8);
+    a->integ = clamp32(rt_add_sat32(a->integ, fx_kmul(e, a->k_i)), a->i_limit_q24);
+    int32_t u = rt_add_sat32(fx_kmul(e, a->k_p), a->integ / 256);
+    u = rt_sub_sat32(u, fx_kmul(a->v_f, a->k_d));
     return clamp32(u, a->duty_max_q16);
 }
 
@@ -103,7 +104,7 @@ act_result_t actuation_step(act_t *a, const ctl_t *c, float tau, int32_t wheel_s
      * torque -> 0 by the conversion) */
     int32_t t = fx_i32_from_float_p2_fast(tau, 22);
     int32_t tc = clamp32(t, a->tau_max_q22);
-    int32_t dl = fx_add_sat32(fx_kmul(tc, a->k_dpn), fx_kmul(wheel_speed_q16, a->k_bemf));
+    int32_t dl = rt_add_sat32(fx_kmul(tc, a->k_dpn), fx_kmul(wheel_speed_q16, a->k_bemf));
     dl = clamp32(dl, 65536);
     int32_t dd = drive_step(a, enc, x_ref);
     r.duty_lean = actuation_quantise_q16(dl);

@@ -3,6 +3,7 @@
 #include <math.h>
 
 #include "runtime/convert.h"
+#include "runtime/sat.h"
 
 static fx_kmul_t coef(float k) { return fx_kmul_from_coef(fx_coef_from_float(k)); }
 
@@ -105,16 +106,16 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
         e->primed = 1;
     }
     if (e->fused) {
-        e->incl_model = fx_add_sat32(e->incl_model,
-                                     fx_kmul(fx_sub_sat32(e->theta, e->incl_model), e->k_incl));
-        int32_t err = fx_sub_sat32(th_incl, e->incl_model);
-        int32_t rate = fx_sub_sat32(gyro, e->bias);
+        e->incl_model = rt_add_sat32(e->incl_model,
+                                     fx_kmul(rt_sub_sat32(e->theta, e->incl_model), e->k_incl));
+        int32_t err = rt_sub_sat32(th_incl, e->incl_model);
+        int32_t rate = rt_sub_sat32(gyro, e->bias);
         /* dt·rate: Q27 -> Q28 is ×2, so the factor is 2·dt = 0.003 = 50 332·2^-24 */
         static const fx_kmul_t k_dt2 = {50332u, 128u, 1u, 0u, 0u, 0u};
         /* A plain add: |rate|, |err| <= 2^31 and the factors are 0.003 and wc·dt <=
          * 100·0.0015 = 0.15 (est_set_param's bound), so |sum| <= 0.153·2^31 + 1. */
-        e->theta = fx_add_sat32(e->theta, fx_kmul(rate, k_dt2) + fx_kmul(err, e->k_wcdt));
-        e->bias = fx_sub_sat32(e->bias, fx_kmul(err, e->k_bias));
+        e->theta = rt_add_sat32(e->theta, fx_kmul(rate, k_dt2) + fx_kmul(err, e->k_wcdt));
+        e->bias = rt_sub_sat32(e->bias, fx_kmul(err, e->k_bias));
         o.meas.theta = fx_to_float_p2(e->theta, 28);
         o.meas.theta_dot = fx_to_float_p2(rate, 27);
     }
@@ -124,7 +125,7 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
     int16_t d = (int16_t)(uint16_t)(fly_enc - e->enc_prev);
     e->enc_prev = fly_enc;
     int32_t w_raw = (int32_t)d * (int32_t)RT_FLY_Q16_PER_COUNT;
-    e->wheel = fx_add_sat32(e->wheel, fx_kmul(fx_sub_sat32(w_raw, e->wheel), e->k_wheel));
+    e->wheel = rt_add_sat32(e->wheel, fx_kmul(rt_sub_sat32(w_raw, e->wheel), e->k_wheel));
     o.wheel_speed_q16 = fx_kmul(e->wheel, e->k_bemf);
 
     /* mm_int >> 8: rad·2^24 -> 2^16, a byte move. A plain add: |wheel| <= 2^31 and
@@ -134,7 +135,7 @@ static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_en
     int32_t lim = e->mm_lim_q16;
     /* Conditional integration: stop winding up while the shift is clamped the same way. */
     if (!((shift >= lim && e->wheel > 0) || (shift <= -lim && e->wheel < 0)))
-        e->mm_int = fx_add_sat32(e->mm_int, fx_kmul(e->wheel, e->k_mmki_dt));
+        e->mm_int = rt_add_sat32(e->mm_int, fx_kmul(e->wheel, e->k_mmki_dt));
     shift = shift > lim ? lim : (shift < -lim ? -lim : shift);
     union {
         float f;
