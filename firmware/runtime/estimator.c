@@ -94,8 +94,9 @@ int est_set_param(est_t *e, uint8_t index, float v)
 
 /* The fused part: angles rad·2^28, rates rad/s·2^27 (estimator.h). Fills
  * meas.theta and meas.theta_dot only when fusing; the callers pass the raw sample
- * through otherwise. */
-static est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_enc,
+ * through otherwise. Inlined into both callers: as a call, its 16-byte result went
+ * through memory once more (~80 cycles of est_step_raw). */
+static inline __attribute__((always_inline)) est_out_t step_q(est_t *e, int32_t th_incl, int32_t gyro, uint16_t fly_enc,
                         float theta_ref)
 {
     est_out_t o;
