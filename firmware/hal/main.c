@@ -141,8 +141,8 @@ int main(void)
              * receive handling at the tick count) to the end of its adaptation: the
              * figure the 24 000-cycle budget is about; the command's own latency
              * shows in the round trip (docs/firmware.md). */
-            uint32_t start = now * HAL_PERIOD_CYCLES;
 #ifdef RT_PROFILE
+            uint32_t start = now * HAL_PERIOD_CYCLES;
             uint16_t p_seen, p_step, p_pwm, p_report;
             prof_start = start;
             prof_law = prof_law_end = 0;
@@ -160,14 +160,14 @@ int main(void)
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
             PROF_STAMP(p_pwm, start);
-            rt_note_out_cycles(&rt, cycles_now() - start);
+            rt_note_out_cycles(&rt, cycles_since(now));
             rt_report(&rt, busy_prev, missed, dl, dd);
             PROF_STAMP(p_report, start);
 #ifdef RT_PROFILE
             prof_isr_add(0);
 #endif
             rt_adapt(&rt);
-            busy_prev = cycles_now() - start;
+            busy_prev = cycles_since(now);
 #ifdef RT_PROFILE
             uint16_t isr_adapt;
             prof_isr_add(&isr_adapt);

@@ -48,6 +48,24 @@ uint32_t cycles_now(void)
     return n * HAL_PERIOD_CYCLES + t;
 }
 
+uint32_t cycles_since(uint32_t tick)
+{
+    uint8_t sreg = SREG;
+    cli();
+    uint16_t t = TCNT1;
+    uint32_t n = ticks;
+    if ((TIFR1 & _BV(OCF1A)) && t < HAL_PERIOD_CYCLES / 2u) n++; /* as cycles_now() */
+    SREG = sreg;
+    /* (n − tick)·24000 + t = cycles_now() − tick·24000 (mod 2^32): within the tick's
+     * own period or a few after it, adds instead of __mulsi3 (~55 cycles a call). */
+    uint32_t d = n - tick, r = t;
+    if (d < 8u) {
+        for (uint8_t i = (uint8_t)d; i; --i) r += HAL_PERIOD_CYCLES;
+        return r;
+    }
+    return d * HAL_PERIOD_CYCLES + r;
+}
+
 void pwm_init(void)
 {
     OCR4A = 0;

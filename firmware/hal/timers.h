@@ -15,6 +15,9 @@ static inline uint8_t tick_count_lo(void) { return *(volatile uint8_t *)&hal_tic
 /* CPU cycles since boot, modulo 2^32: ticks · 24000 + TCNT1, consistent even when
  * the compare match is pending but not yet serviced. */
 uint32_t cycles_now(void);
+/* cycles_now() − tick·24000, i.e. CPU cycles since the Timer1 tick number `tick`, the
+ * same value without the 32-bit multiplies when `tick` is recent. */
+uint32_t cycles_since(uint32_t tick);
 
 /* Motor PWM: 8-bit phase-correct, clk/64 → 490 Hz; signed duty −255..255. */
 void pwm_init(void);
