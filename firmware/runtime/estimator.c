@@ -125,7 +125,8 @@ static inline __attribute__((always_inline)) est_out_t step_q(est_t *e, int32_t 
      * |Δ| < 32768 counts per period (far beyond the motor's no-load speed). */
     int16_t d = (int16_t)(uint16_t)(fly_enc - e->enc_prev);
     e->enc_prev = fly_enc;
-    int32_t w_raw = (int32_t)d * (int32_t)RT_FLY_Q16_PER_COUNT;
+    /* int16 × uint16, exact: inline MULs (the C product is a __usmulhisi3 call) */
+    int32_t w_raw = fx_mulsu(d, RT_FLY_Q16_PER_COUNT);
     e->wheel = rt_add_sat32(e->wheel, fx_kmul(rt_sub_sat32(w_raw, e->wheel), e->k_wheel));
     o.wheel_speed_q16 = fx_kmul(e->wheel, e->k_bemf);
 
