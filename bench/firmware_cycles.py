@@ -132,18 +132,20 @@ def run_image(
     """One lockstep run of `firmware` with `law`: its metrics and, with `profile`, the
     RT_PROFILE record of every period whose stamps a window's snapshot caught."""
     from hil.backends.base import Rig
-    from hil.backends.virtual_lockstep import PERIOD_CYCLES, VirtualLockstepRig
+    from hil.backends.virtual_lockstep import VirtualLockstepRig
     from hil.runner import run_scenario
 
     rows: dict[int, dict[str, int]] = {}
 
     def hook(rig: Rig) -> None:
         assert isinstance(rig, VirtualLockstepRig)
-        advance = rig._advance
+        # Every reply passes through _collect (the one-shot _advance and the loop's
+        # overlapped submit/collect alike); only period requests ask for registers.
+        collect = rig._collect
 
-        def recorded(cycles: int, rx: Any = (), regs: bool = False) -> Any:
-            res, received = advance(cycles, rx, regs)
-            if res.regs is not None and cycles == PERIOD_CYCLES:
+        def recorded() -> Any:
+            res, received = collect()
+            if res.regs is not None:
                 r = {
                     k: res.regs.reg(a, w) for k, a_w in PROFILE_REGISTERS.items() for a, w in [a_w]
                 }
@@ -152,7 +154,7 @@ def run_image(
                     rows.setdefault(r["period"], r)
             return res, received
 
-        rig._advance = recorded  # type: ignore[method-assign]
+        rig._collect = recorded  # type: ignore[method-assign]
 
     rec = run_scenario(
         scenario,

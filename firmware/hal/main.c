@@ -68,6 +68,16 @@ static uint8_t emit(void *ctx, const uint8_t *frame, uint8_t len)
     return uart_write(frame, len);
 }
 
+/* The period's ACTUATOR straight into the transmit ring: one fused CRC + COBS pass,
+ * no frame buffer and no copy (uart_write's). */
+static uint8_t emit_actuator(void *ctx, const proto_actuator_t *a)
+{
+    (void)ctx;
+    if (uart_tx_free() < PROTO_ACTUATOR_FRAME) return 0;
+    uart_tx_commit(proto_encode_actuator_ring(a, (uint8_t *)uart_tx_buf, uart_tx_head));
+    return 1;
+}
+
 static uint8_t select_source(void *ctx, uint8_t source)
 {
     (void)ctx;
@@ -80,7 +90,7 @@ int main(void)
     uart_init();
     tick_init();
     encoder_init();
-    const rt_io_t io = {emit, select_source, 0};
+    const rt_io_t io = {emit, select_source, 0, emit_actuator};
     /* A reset can cut a frame mid-transmission (the host opening the port resets the
      * board): a lone delimiter first ends that fragment on the host's side, so the
      * boot HELLO is not glued to it and lost as one bad-CRC frame. */
@@ -131,8 +141,8 @@ int main(void)
              * receive handling at the tick count) to the end of its adaptation: the
              * figure the 24 000-cycle budget is about; the command's own latency
              * shows in the round trip (docs/firmware.md). */
-            uint32_t start = now * HAL_PERIOD_CYCLES;
 #ifdef RT_PROFILE
+            uint32_t start = now * HAL_PERIOD_CYCLES;
             uint16_t p_seen, p_step, p_pwm, p_report;
             prof_start = start;
             prof_law = prof_law_end = 0;
@@ -150,14 +160,14 @@ int main(void)
             int16_t dl, dd;
             pwm_readback(&dl, &dd);
             PROF_STAMP(p_pwm, start);
-            rt_note_out_cycles(&rt, cycles_now() - start);
+            rt_note_out_cycles(&rt, cycles_since(now));
             rt_report(&rt, busy_prev, missed, dl, dd);
             PROF_STAMP(p_report, start);
 #ifdef RT_PROFILE
             prof_isr_add(0);
 #endif
             rt_adapt(&rt);
-            busy_prev = cycles_now() - start;
+            busy_prev = cycles_since(now);
 #ifdef RT_PROFILE
             uint16_t isr_adapt;
             prof_isr_add(&isr_adapt);
