@@ -79,6 +79,19 @@ def _fault_name(code: int) -> str:
         return f"code {code}"
 
 
+def note_mid_run(m: object, k: int, t: float, faults: list[dict[str, Any]]) -> None:
+    """A frame other than ACTUATOR during a lockstep run: FAULT is recorded, a HELLO
+    (the firmware reset) or a NAK ends the run as a rig error."""
+    if isinstance(m, Fault):
+        faults.append({"tick": k, "t": t, "code": _fault_name(m.code), "detail": m.detail})
+    elif isinstance(m, Hello):
+        raise RigError(
+            f"firmware reset mid-run at tick {k} (HELLO, reset cause 0x{m.reset_cause:02x})"
+        )
+    elif isinstance(m, Ack) and not m.ok:
+        raise RigError(f"firmware NAKed CONFIG op {m.op} mid-run (err {m.err})")
+
+
 def run_lockstep(
     rig: LockstepRig,
     plant: Plant,
@@ -188,17 +201,8 @@ def run_lockstep(
                     last = m
                     if m.seq == seq and answer is None:
                         answer, answer_cycle = m, r.cycle
-                elif isinstance(m, Fault):
-                    faults.append(
-                        {"tick": k, "t": t, "code": _fault_name(m.code), "detail": m.detail}
-                    )
-                elif isinstance(m, Hello):
-                    raise RigError(
-                        f"firmware reset mid-run at tick {k} (HELLO, reset cause "
-                        f"0x{m.reset_cause:02x})"
-                    )
-                elif isinstance(m, Ack) and not m.ok:
-                    raise RigError(f"firmware NAKed CONFIG op {m.op} mid-run (err {m.err})")
+                else:
+                    note_mid_run(m, k, t, faults)
             if io.rx_dropped is not None:
                 link.rx_dropped = io.rx_dropped
 

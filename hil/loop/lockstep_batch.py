@@ -45,8 +45,8 @@ from hil.loop.common import (
     sensor_frame,
     timing_summary,
 )
-from hil.loop.lockstep import LoopResult, _fault_name
-from hil.protocol import SENSOR_X_REF_VALID, Ack, Actuator, Fault, Hello, Status
+from hil.loop.lockstep import LoopResult, _fault_name, note_mid_run
+from hil.protocol import SENSOR_X_REF_VALID, Actuator, Status
 from hil.trace import COLUMNS, SPECS, TraceBuilder
 from plant_emulator import BatchPlant, SensorReadings
 from plant_emulator.core import ARRAY, _Ops
@@ -412,17 +412,8 @@ def run_lockstep_batch(
                         last = m
                         if m.seq == seq:
                             answer = True
-                    elif isinstance(m, Fault):
-                        r.faults.append(
-                            {"tick": k, "t": t, "code": _fault_name(m.code), "detail": m.detail}
-                        )
-                    elif isinstance(m, Hello):
-                        raise RigError(
-                            f"firmware reset mid-run at tick {k} (HELLO, reset cause "
-                            f"0x{m.reset_cause:02x})"
-                        )
-                    elif isinstance(m, Ack) and not m.ok:
-                        raise RigError(f"firmware NAKed CONFIG op {m.op} mid-run (err {m.err})")
+                    else:
+                        note_mid_run(m, k, t, r.faults)
             except RigError as e:
                 errored.append((j, f"tick {k} (t = {k * dt:.4f} s): {e}"))
                 continue
