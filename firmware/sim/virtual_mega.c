@@ -791,7 +791,9 @@ static void print_stats(void)
 // service interrupts. Same operations in the same order, so cycle-for-cycle the same
 // machine; what it saves is the indirect call and a call into the timer pool for
 // every instruction when no timer is due (the pool's head says when the next one is).
-static inline void step(void)
+// One difference: a SLEEP fast-forward never lands more than one cycle past `target`,
+// the window end (see run_until).
+static inline void step(uint64_t target)
 {
 	avr_flashaddr_t new_pc = avr->pc;
 	if (avr->state == cpu_Running) {
@@ -815,6 +817,13 @@ static inline void step(void)
 			avr->state = cpu_Done; // "sleeping with interrupts off"
 			return;
 		}
+		// A SLEEP that ends on the window's last cycle runs the pool in this very step,
+		// window_end included, so `sleep` reaches the timer after it, possibly
+		// thousands of cycles into the next window: the next request's RX bytes would
+		// then start that late (their `not_before` is the window start). Clamp to
+		// target + 1, where a SLEEP woken by window_end lands anyway.
+		if (avr->cycle + sleep > target)
+			sleep = target > avr->cycle ? target - avr->cycle : 0;
 		avr->sleep(avr, sleep);
 		avr->cycle += 1 + sleep;
 		stats.sleeps++;
@@ -829,12 +838,13 @@ static void run_until(uint64_t target)
 {
 	if (cpu_dead() || avr->cycle >= target)
 		return;
-	// A timer at the window end stops a SLEEP from skipping past it.
+	// A timer at the window end stops a SLEEP from skipping past it (and step()
+	// clamps the one SLEEP that window_end cannot stop: the one it fires during).
 	avr_cycle_timer_register(avr, target - avr->cycle, window_end, NULL);
 	uint64_t c0 = avr->cycle;
 	while (avr->cycle < target) {
 		avr_flashaddr_t pc = avr->pc;
-		step();
+		step(target);
 		if (avr->state != cpu_Running && avr->state != cpu_Sleeping)
 			break;
 		if (avr->pc == pc && !avr->sreg[S_I] && avr->state == cpu_Running &&
