@@ -139,6 +139,26 @@ def test_sleeping_state_is_reported() -> None:
         assert m.advance(TICK // 2).state is CpuState.SLEEPING
 
 
+def test_a_sleep_on_the_last_cycle_of_a_window_does_not_skip_into_the_next() -> None:
+    # In 1-cycle windows every instruction ends on its window's last cycle, the SLEEP
+    # after the echo included: window_end then fires in the SLEEP's own step, and the
+    # fast-forward must still stop there (it used to run on to the next cycle timer,
+    # so the next request's bytes started that late: RIBTC's lockstep misses).
+    with booted() as m:
+        c0 = m.cycle
+        states = []
+        for i in range(3000):
+            r = m.advance(1, rx=[(0, b"x")] if i == 0 else [])
+            past = r.cycle - (c0 + i + 1)  # the window ends i + 1 cycles after c0
+            assert past <= 5, f"window {i}: {past} cycles past its end"
+            states.append(r.state)
+            if r.tx_bytes == b"x":
+                break
+        assert r.tx_bytes == b"x"
+        # it woke for the byte and went back to sleep (not merely slept throughout)
+        assert CpuState.RUNNING in states and states[-1] is CpuState.SLEEPING
+
+
 def test_sleep_with_interrupts_off_is_done_and_stops_time() -> None:
     with booted() as m:
         r = m.advance(TICK, rx=[(0, b"\xfb")])
