@@ -47,7 +47,12 @@ SENSOR_FRAME_BYTES = 23  # COBS code + 21 payload + delimiter, fixed layout
 SENSOR_WIRE_CYCLES = SENSOR_FRAME_BYTES * BYTE_CYCLES
 # hil.loop.realtime.RealtimeOptions.lead_s (550 µs) in cycles: SENSOR start -> tick.
 DEFAULT_SENSOR_LEAD_CYCLES = 8_800
-BOOT_TIMEOUT_CYCLES = 16 * PERIOD_CYCLES  # HELLO comes ~72 000 cycles after reset
+BOOT_TIMEOUT_CYCLES = 16 * PERIOD_CYCLES
+# A window ends on an instruction boundary: the last instruction (≤ 5 cycles) or an
+# interrupt entry may finish a few cycles past the asked end, never more. Beyond that
+# the simulator skipped time (a SLEEP fast-forwarded past the window once did, and
+# showed up only as deadline misses): the run's timing would be wrong, so it is an error.
+WINDOW_OVERSHOOT_CYCLES = 16  # HELLO comes ~72 000 cycles after reset
 PROBE_SEQ_BASE = 0xF000
 _OCR4A, _OCR4B, _PORTA = PWM_REGISTERS["OCR4A"][0], PWM_REGISTERS["OCR4B"][0], 0x22
 
@@ -127,6 +132,12 @@ class VirtualLockstepRig(LockstepRig):
             raise RigError(
                 f"virtual Mega: firmware CPU {res.state.name.lower()} at pc 0x{res.pc:x} "
                 f"(cycle {res.cycle})"
+            )
+        if res.cycle - self._nominal > WINDOW_OVERSHOOT_CYCLES:
+            raise RigError(
+                f"virtual Mega: the window asked to end at cycle {self._nominal} ended at "
+                f"{res.cycle} ({res.cycle - self._nominal} cycles past): the simulator "
+                "skipped time, the run's timing figures would be wrong"
             )
         self.rx_dropped = res.rx_dropped
         self.resets = res.resets

@@ -10,6 +10,7 @@ from hil.backends.virtual_lockstep import (
     DEFAULT_SENSOR_LEAD_CYCLES,
     PERIOD_CYCLES,
     SENSOR_WIRE_CYCLES,
+    WINDOW_OVERSHOOT_CYCLES,
     VirtualLockstepRig,
 )
 from hil.loop.common import sensor_frame
@@ -117,3 +118,21 @@ def test_a_submitted_period_must_be_collected_before_anything_else() -> None:
         with pytest.raises(RigError, match="no period submitted"):
             rig.collect()
         assert rig.period([]).sensor_cycle is None  # nothing sent, nothing stamped
+
+
+def test_a_window_that_ends_past_its_end_is_a_rig_error() -> None:
+    # The guard behind the SLEEP fast-forward bug: a reply whose cycle lies more than an
+    # instruction past the asked window end means the simulator skipped time.
+    with VirtualLockstepRig(DEFAULT_ELF) as rig:
+        assert rig.mega is not None
+        real_collect = rig.mega.collect
+        rig.period([])  # a normal window passes the guard
+        skipped = WINDOW_OVERSHOOT_CYCLES + 1
+
+        def late() -> object:
+            res = real_collect()
+            return res.model_copy(update={"cycle": res.cycle + skipped})
+
+        rig.mega.collect = late  # type: ignore[method-assign]
+        with pytest.raises(RigError, match=r"cycles past\): the simulator skipped time"):
+            rig.period([])
