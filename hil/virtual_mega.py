@@ -12,12 +12,15 @@ A harness that dies or stops answering surfaces as `HarnessError` within a bound
 
 from __future__ import annotations
 
+import contextlib
 import enum
+import mmap
 import os
 import select
 import signal
 import struct
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -368,6 +371,54 @@ class LockstepMega:
         self.close()
 
 
+class Heartbeat:
+    """The host loop's heartbeat for a real-time harness (`--heartbeat PATH`).
+
+    A 16-byte file mapped by both sides: word 0 = the loop's last tick wake-up
+    (CLOCK_MONOTONIC ns, the clock of `time.monotonic_ns`), written with one aligned
+    64-bit store, 0 = no loop attached; word 1 = the loop's period (ns, 0 = unknown).
+    While word 0 is non-zero and older than the harness's `--hold-after-us`, the harness
+    holds the chip (docs/virtual_mega.md, "Heartbeat and holds").
+    """
+
+    def __init__(self) -> None:
+        shm = "/dev/shm"
+        fd, path = tempfile.mkstemp(
+            prefix="virtual-mega-hb-", dir=shm if os.access(shm, os.W_OK) else None
+        )
+        self.path = path
+        try:
+            os.ftruncate(fd, 16)
+            self._mm = mmap.mmap(fd, 16)
+        except BaseException:
+            os.unlink(path)
+            raise
+        finally:
+            os.close(fd)
+        # A 'Q' memoryview item assignment is one 8-byte store (the map is page-aligned).
+        self._word: memoryview | None = memoryview(self._mm).cast("Q")
+
+    def beat(self, now_ns: int) -> None:
+        if self._word is not None:
+            self._word[0] = now_ns
+
+    def set_period(self, period_ns: int) -> None:
+        if self._word is not None:
+            self._word[1] = period_ns
+
+    def read(self) -> int:
+        return 0 if self._word is None else int(self._word[0])
+
+    def close(self) -> None:
+        if self._word is not None:
+            self._word[0] = 0
+            self._word.release()
+            self._word = None
+            self._mm.close()
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
+
+
 class RealtimeMega:
     """A virtual Mega throttled to the wall clock, UART0 on `pty_path`."""
 
@@ -454,6 +505,16 @@ class RealtimeMega:
         """Status lines printed so far (PTY, CLIENT open/closed, STATUS ...)."""
         self._pump()
         return list(self._lines)
+
+    def holds(self) -> list[int]:
+        """Length (µs) of every hold ended so far (one `HOLD held_us=N ...` line each)."""
+        self._pump()
+        out = []
+        for ln in self._lines:
+            if ln.startswith("HOLD "):
+                f = dict(kv.split("=", 1) for kv in ln.split()[1:] if "=" in kv)
+                out.append(int(f.get("held_us", "0")))
+        return out
 
     def wait_status(self, prefix: str, timeout: float = 10.0) -> str:
         return self._wait_line(lambda s: s.startswith(prefix), timeout)

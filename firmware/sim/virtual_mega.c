@@ -14,6 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/inotify.h>
+#include <sys/mman.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
@@ -65,6 +66,8 @@ static struct {
 	uint32_t quantum_us;
 	uint32_t max_catchup_us;
 	uint32_t reset_hold_ms;
+	const char *heartbeat;
+	uint32_t hold_after_us;
 } opt = {
 	.mode = MODE_LOCKSTEP,
 	.reset_on_open = 1,
@@ -73,6 +76,7 @@ static struct {
 	.quantum_us = 150,
 	.max_catchup_us = 1000,
 	.reset_hold_ms = 20,
+	.hold_after_us = 2250,
 };
 
 static avr_t *avr;
@@ -1009,11 +1013,38 @@ static uint8_t garble(uint8_t b)
 	return (uint8_t)(b ^ (garble_state | 1));
 }
 
+// --heartbeat: word 0 = the host loop's last tick wake-up (CLOCK_MONOTONIC ns, one
+// aligned uint64 store by the loop; 0 = no loop attached), word 1 = the loop's period
+// (ns; 0 = unknown). Word 0 older than --hold-after-us while a client is attached = the
+// loop is stalled: the chip is held, like a debugger halt. The wall time dropped at the
+// end of a hold is the held time rounded up to whole loop periods, so the firmware's
+// tick keeps its phase against the loop's grid (which skips whole periods).
+static const volatile uint64_t *heartbeat;
+
+static void map_heartbeat(const char *path)
+{
+	int fd = open(path, O_RDONLY | O_CLOEXEC);
+	struct stat st;
+	if (fd < 0 || fstat(fd, &st) != 0)
+		die(2, "--heartbeat '%s': %s", path, strerror(errno));
+	if (st.st_size < (off_t)(2 * sizeof(uint64_t)))
+		die(2, "--heartbeat '%s': %lld bytes, need 16", path, (long long)st.st_size);
+	void *m = mmap(NULL, 2 * sizeof(uint64_t), PROT_READ, MAP_SHARED, fd, 0);
+	if (m == MAP_FAILED)
+		die(2, "--heartbeat '%s': mmap: %s", path, strerror(errno));
+	close(fd);
+	heartbeat = (const volatile uint64_t *)m;
+}
+
 static int realtime_loop(int master, int watch, int *exit_code)
 {
 	const uint64_t quantum_cycles = (uint64_t)opt.quantum_us * F_CPU_HZ / 1000000u;
 	const uint64_t cap_cycles = (uint64_t)opt.max_catchup_us * F_CPU_HZ / 1000000u;
+	const uint64_t hold_after_ns = (uint64_t)opt.hold_after_us * 1000u;
+	const struct timespec hold_step = {.tv_sec = 0, .tv_nsec = 50000};
 	uint64_t slips = 0, slipped_cycles = 0;
+	uint64_t holds = 0, held_ns = 0, hold_start = 0;
+	int holding = 0;
 	uint64_t t0 = mono_ns();
 	uint64_t c0 = avr->cycle;
 	uint64_t last_flash_check = t0;
@@ -1026,10 +1057,11 @@ static int realtime_loop(int master, int watch, int *exit_code)
 		if (stop_signal) {
 			*exit_code = 0;
 			printf("STATUS stopped signal=%d cycle=%llu slips=%llu slipped_us=%llu "
-			       "rx_dropped=%llu\n",
+			       "holds=%llu held_us=%llu rx_dropped=%llu\n",
 			       (int)stop_signal, (unsigned long long)avr->cycle,
 			       (unsigned long long)slips,
 			       (unsigned long long)(slipped_cycles * 1000000u / F_CPU_HZ),
+			       (unsigned long long)holds, (unsigned long long)(held_ns / 1000u),
 			       (unsigned long long)rx.dropped);
 			return 0;
 		}
@@ -1094,7 +1126,43 @@ static int realtime_loop(int master, int watch, int *exit_code)
 		}
 
 		uint64_t now = mono_ns();
-		uint64_t target = c0 + (now - t0) * (F_CPU_HZ / 1000000u) / 1000u;
+		if (opened)
+			holding = 0; // the reset restarted the clock; nothing left to drop
+		if (heartbeat) {
+			uint64_t hb = *heartbeat;
+			int stale = client && hb != 0 && now > hb + hold_after_ns;
+			if (stale && !holding) {
+				holding = 1;
+				hold_start = now;
+			} else if (!stale && holding) {
+				// The loop is back: drop the held wall time (simulated time never
+				// compresses), like a slip but counted apart.
+				uint64_t d = now - hold_start, period = heartbeat[1];
+				if (period)
+					d = (d + period - 1) / period * period;
+				holding = 0;
+				holds++;
+				held_ns += d;
+				t0 += d;
+				printf("HOLD held_us=%llu cycle=%llu\n", (unsigned long long)(d / 1000u),
+				       (unsigned long long)avr->cycle);
+				fflush(stdout);
+			}
+		}
+		if (holding) {
+			// Halted: the pty is still served (input queued, output flushed above).
+			if (out_len) {
+				ssize_t w = write(master, out, out_len);
+				if (w > 0) {
+					memmove(out, out + w, out_len - (size_t)w);
+					out_len -= (size_t)w;
+				}
+			}
+			nanosleep(&hold_step, NULL);
+			continue;
+		}
+		// (After a hold rounded up to whole periods, t0 may lie ahead: wait for it.)
+		uint64_t target = c0 + (now > t0 ? now - t0 : 0) * (F_CPU_HZ / 1000000u) / 1000u;
 		if (target > avr->cycle + cap_cycles + quantum_cycles) {
 			// Host stall: never compress simulated time to catch up; drop the excess.
 			uint64_t excess = target - (avr->cycle + cap_cycles + quantum_cycles);
@@ -1158,7 +1226,11 @@ static void usage(void)
 	      "  --simavr-timers        leave WGM 1-3 of the 16-bit timers to libsimavr (comparison)\n"
 	      "  --stats                on exit, print a STATS line (time and work split) to stderr\n"
 	      "  --quantum-us N         real time: wall-clock sync quantum (default 150)\n"
-	      "  --max-catchup-us N     real time: catch-up cap after a stall (default 1000)\n",
+	      "  --max-catchup-us N     real time: catch-up cap after a stall (default 1000)\n"
+	      "  --heartbeat FILE       real time: hold the chip while the host loop's heartbeat\n"
+	      "                         (uint64 CLOCK_MONOTONIC ns at offset 0, 0 = none) is stale;\n"
+	      "                         uint64 at offset 8: the loop's period in ns (0 = unknown)\n"
+	      "  --hold-after-us N      real time: heartbeat age that holds (default 2250)\n",
 	      stderr);
 }
 
@@ -1186,7 +1258,9 @@ int main(int argc, char **argv)
 		O_QUANTUM,
 		O_CATCHUP,
 		O_STATS,
-		O_SIMTIMERS
+		O_SIMTIMERS,
+		O_HEARTBEAT,
+		O_HOLDAFTER
 	};
 	static const struct option lo[] = {{"lockstep", no_argument, 0, O_LOCKSTEP},
 					   {"realtime", no_argument, 0, O_REALTIME},
@@ -1200,6 +1274,8 @@ int main(int argc, char **argv)
 					   {"max-catchup-us", required_argument, 0, O_CATCHUP},
 					   {"stats", no_argument, 0, O_STATS},
 					   {"simavr-timers", no_argument, 0, O_SIMTIMERS},
+					   {"heartbeat", required_argument, 0, O_HEARTBEAT},
+					   {"hold-after-us", required_argument, 0, O_HOLDAFTER},
 					   {"help", no_argument, 0, 'h'},
 					   {0, 0, 0, 0}};
 	int c;
@@ -1219,6 +1295,10 @@ int main(int argc, char **argv)
 			break;
 		case O_STATS: opt.stats = 1; break;
 		case O_SIMTIMERS: pc_model = 0; break;
+		case O_HEARTBEAT: opt.heartbeat = optarg; break;
+		case O_HOLDAFTER:
+			opt.hold_after_us = parse_u32("--hold-after-us", optarg, 100, 10000000);
+			break;
 		case 'h': usage(); return 0;
 		default: usage(); return 2;
 		}
@@ -1245,6 +1325,8 @@ int main(int argc, char **argv)
 		rc = lockstep_loop();
 	} else {
 		prctl(PR_SET_TIMERSLACK, 1UL);
+		if (opt.heartbeat)
+			map_heartbeat(opt.heartbeat);
 		int master, slave;
 		if (openpty(&master, &slave, NULL, NULL, NULL) != 0)
 			die(2, "openpty: %s", strerror(errno));

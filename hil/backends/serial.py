@@ -98,6 +98,21 @@ class RealtimeRig(Rig):
         self._backlog = got[cut + 1 :]
         return got[: cut + 1]
 
+    def heartbeat(self, now_ns: int) -> None:
+        """The loop's tick wake-up (CLOCK_MONOTONIC ns; 0 = the loop ended).
+
+        A rig that can hold the firmware's clock while the loop stalls (the virtual
+        Mega) uses it; a real board cannot be paused, so this is a no-op: a loop stall
+        starves it and the loop's stall rule (hil.loop.realtime.HostStallError) applies.
+        """
+
+    def heartbeat_period(self, period_ns: int) -> None:
+        """The loop's tick period, given once before its first `heartbeat`. No-op here."""
+
+    def holds(self) -> list[int] | None:
+        """Lengths (µs) of the holds so far, or None for a rig that cannot hold."""
+        return None
+
     def describe(self) -> dict[str, object]:
         d = super().describe()
         d["port"] = self._link.port if self._link is not None else None

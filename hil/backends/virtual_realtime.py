@@ -17,7 +17,7 @@ from hil.backends.base import RigError
 from hil.backends.serial import RealtimeRig
 from hil.criteria import Backend
 from hil.protocol import Hello
-from hil.virtual_mega import HarnessError, RealtimeMega
+from hil.virtual_mega import HarnessError, Heartbeat, RealtimeMega
 
 # How long an error's explanation waits for a dying harness to report its exit.
 EXPLAIN_WAIT_S = 0.5
@@ -35,6 +35,8 @@ class VirtualRealtimeRig(RealtimeRig):
         reset_on_open: bool = True,
         harness_args: tuple[str, ...] = (),
         harness_fifo_priority: int | None = 40,
+        hold_stalls: bool = True,
+        hold_after_us: int | None = None,
         **options: object,
     ) -> None:
         super().__init__(**options)  # type: ignore[arg-type]
@@ -46,6 +48,12 @@ class VirtualRealtimeRig(RealtimeRig):
         self.reset_on_open = reset_on_open
         self.harness_args = harness_args
         self.harness_fifo_priority = harness_fifo_priority
+        # Hold the chip while the loop is stalled (docs/virtual_mega.md): the loop's
+        # heartbeat, shared with the harness. Off = a stall starves the firmware as it
+        # would a real board (the loop's stall rule).
+        self.hold_stalls = hold_stalls
+        self.hold_after_us = hold_after_us
+        self._hb: Heartbeat | None = None
         self.harness_sched = "SCHED_OTHER"
         self.mega: RealtimeMega | None = None
         self.final_status: list[str] = []  # the harness's status lines, kept at close
@@ -53,10 +61,16 @@ class VirtualRealtimeRig(RealtimeRig):
     def start_harness(self) -> RealtimeMega:
         """Start the harness only (e.g. to flash it before `open`); idempotent."""
         if self.mega is None:
+            args = list(self.harness_args)
+            if self.hold_stalls:
+                self._hb = self._hb or Heartbeat()
+                args += ["--heartbeat", self._hb.path]
+                if self.hold_after_us is not None:
+                    args += ["--hold-after-us", str(self.hold_after_us)]
             try:
                 self.mega = RealtimeMega.start(
                     self.firmware,
-                    *self.harness_args,
+                    *args,
                     bootloader=self.bootloader,
                     flash_image=self.flash_image,
                     reset_on_open=self.reset_on_open,
@@ -102,6 +116,20 @@ class VirtualRealtimeRig(RealtimeRig):
         if self.mega is not None and (reason := self.mega.poll()) is not None:
             raise RigError(f"virtual Mega exited: {reason}")
 
+    def heartbeat(self, now_ns: int) -> None:
+        if self._hb is not None:
+            self._hb.beat(now_ns)
+
+    def heartbeat_period(self, period_ns: int) -> None:
+        # The harness rounds each hold's dropped time up to whole loop periods.
+        if self._hb is not None:
+            self._hb.set_period(period_ns)
+
+    def holds(self) -> list[int] | None:
+        if self._hb is None:
+            return None
+        return self.mega.holds() if self.mega is not None else []
+
     def harness_status(self) -> list[str]:
         return self.mega.status_lines() if self.mega is not None else []
 
@@ -111,6 +139,7 @@ class VirtualRealtimeRig(RealtimeRig):
         d["bootloader"] = str(self.bootloader) if self.bootloader is not None else None
         d["harness_pid"] = self.mega.pid if self.mega is not None else None
         d["harness_sched"] = self.harness_sched
+        d["hold_stalls"] = self.hold_stalls
         return d
 
     def close(self) -> None:
@@ -119,3 +148,6 @@ class VirtualRealtimeRig(RealtimeRig):
             self.mega.stop()
             self.final_status = self.mega.status_lines()
             self.mega = None
+        if self._hb is not None:
+            self._hb.close()
+            self._hb = None

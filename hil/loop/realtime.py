@@ -23,8 +23,14 @@ echoing its seq (`rtt`, wall clock), firmware compute cycles and status of that 
 (the moment it would have been applied), skipped periods after host stalls, malformed
 frames on both sides, ACTUATOR frames received vs expected.
 
+Every tick wake-up (pre-roll, run, final tick) goes to `rig.heartbeat(now_ns)`, and 0
+when the loop ends: the virtual Mega holds its clock while the heartbeat is stale (the
+loop stalled), like a debugger halt, so a host stall pauses firmware and plant alike
+(`holds` in the meta). A real board cannot be paused (its heartbeat is a no-op).
+
 Infrastructure failures (vanished port, firmware reset, silence, disarm, dead harness)
-end the run with `error` = the reason; the ticks run so far stay in the trace.
+end the run with `error` = the reason; the ticks run so far stay in the trace. A
+firmware sensor timeout right after a host stall is one (`HostStallError`).
 """
 
 from __future__ import annotations
@@ -94,7 +100,9 @@ class RealtimeResult:
 
 # A wake-up this late (two periods) starves the firmware of samples: its timeout fires
 # on the third period without one. A timeout within a few ticks of such a stall is
-# blamed on the host.
+# blamed on the host. A rig that holds the firmware's clock while the loop stalls (the
+# virtual Mega's heartbeat) never gets that timeout from a stall: the stall is held and
+# shows in the meta (`host_stalls`, `holds`); if the timeout fires anyway, the rule stands.
 STALL_S = 2 * 0.0015
 STALL_BLAME_TICKS = 6
 
@@ -179,6 +187,14 @@ class PhaseTracker:
         return None
 
 
+def _holds_meta(before: list[int] | None, after: list[int] | None) -> dict[str, Any] | None:
+    """The rig's holds during the loop (None: the rig cannot hold the firmware's clock)."""
+    if before is None or after is None:
+        return None
+    new = after[len(before) :]
+    return {"count": len(new), "longest_us": max(new, default=0), "total_us": sum(new)}
+
+
 def _circular_phase(values_ns: list[int], period_ns: int) -> int:
     """Mean phase (ns in [0, period)) of event times modulo the period."""
     a = (np.asarray(values_ns, dtype=np.int64) % period_ns) * (2 * math.pi / period_ns)
@@ -237,6 +253,10 @@ def run_realtime(
     t_run0 = 0
     skipped0 = stalls0 = 0
     run_wall_s = 0.0
+    beat = rig.heartbeat
+    rig.heartbeat_period(period_ns)
+    holds0 = rig.holds()
+    longest_stall_ns = 0
     tele = telemetry_ring()  # live view for the agent's publisher process (hil.mqtt.ring)
     if tele is not None:
         tele.set_period(dt)
@@ -259,10 +279,13 @@ def run_realtime(
             return
         k_stall, late_ns = last_stall
         if k - k_stall <= STALL_BLAME_TICKS:
+            held = rig.holds()
             raise HostStallError(
                 f"host stalled {late_ns / 1e6:.1f} ms at tick {k_stall}: the firmware's "
                 f"sensor timeout fired at tick {k} (infrastructure, not the firmware under "
-                "test; the real-time loop cannot promise hard real time on this host)"
+                "test; the real-time loop cannot promise hard real time on this host"
+                + ("" if held is None else f"; the rig's holds so far: {held} µs")
+                + ")"
             )
 
     with realtime_context(opt.settings) as applied:
@@ -280,6 +303,7 @@ def run_realtime(
             sched.start()
             while True:
                 tick = sched.wait(fd, pump)
+                beat(tick.wake_ns)
                 _, frame = sensor_frame(seq, rd0, x0)
                 link.write(frame)
                 seq += 1
@@ -319,6 +343,7 @@ def run_realtime(
                         while t0 <= now + period_ns // 2:
                             t0 += period_ns
                         sched.start(t0)
+                        beat(time.monotonic_ns())  # the next wake-up is up to 2.25 ms away
                     arm_token = rig._next_token()
                     link.write(encode(Config(arm_token, ConfigOp.ARM)))
                     arm_sent_ns = tick.wake_ns
@@ -342,8 +367,10 @@ def run_realtime(
             # -- the run ----------------------------------------------------------------
             for k in range(total):
                 tick = sched.wait(fd, pump)
+                beat(tick.wake_ns)
                 if tick.skipped or tick.lateness_s > STALL_S:
                     last_stall = (k, tick.wake_ns - tick.deadline_ns)
+                    longest_stall_ns = max(longest_stall_ns, last_stall[1])
                 rd = plant.sensor_readings()
                 st0 = plant.state
                 t = st0.t
@@ -430,6 +457,7 @@ def run_realtime(
 
             # -- last tick's answer, then disarm while samples still flow ---------------
             tick = sched.wait(fd, pump)
+            beat(tick.wake_ns)
             link.write(encode(Config(rig._next_token(), ConfigOp.DISARM)))
             want = (seq - 1) % SEQ_MOD
             for a in link.receive():
@@ -458,6 +486,7 @@ def run_realtime(
             error = "interrupted"
             stopped = "error"
         finally:
+            beat(0)  # no loop attached: configure/disarm/close are never held
             run_wall_s = (time.monotonic_ns() - t_run0) * 1e-9 if t_run0 else 0.0
             if pending is not None:  # the tick happened; its answer never came
                 builder.append_row(row(pending))
@@ -483,6 +512,11 @@ def run_realtime(
         "lateness_over": {f"{round(b * 1e6)}us": c for b, c in lateness_bins.items()},
         "skipped_periods": sched.skipped_total - skipped0 if t_run0 else 0,
         "stalls": sched.stalls - stalls0 if t_run0 else 0,
+        "host_stalls": {  # run ticks later than STALL_S (or followed by skipped periods)
+            "last_tick": last_stall[0] if last_stall else None,
+            "longest_ms": longest_stall_ns / 1e6,
+        },
+        "holds": _holds_meta(holds0, rig.holds()),
         "rtt": timing_summary(trace_partial["rtt"]),
         "deadline_misses": int(trace_partial["deadline_miss"].sum()),
         "phase_shifts_us": [round(d / 1e3, 1) for d in tracker.shifts] if tracker else [],
