@@ -14,6 +14,7 @@ from hil.virtual_mega import (
     HARNESS_ENV,
     CpuState,
     HarnessError,
+    Heartbeat,
     IoSnapshot,
     LockstepMega,
     RealtimeMega,
@@ -140,3 +141,61 @@ def test_stats_line_accounts_for_every_cycle() -> None:
     with LockstepMega.start(ECHO) as plain:
         pass
     assert plain.stats is None  # only on request
+
+
+def _status_fields(line: str) -> dict[str, str]:
+    return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
+
+
+def test_a_stale_heartbeat_holds_the_chip_and_drops_whole_loop_periods() -> None:
+    hb = Heartbeat()
+    period_us = 1000
+    hb.set_period(period_us * 1000)
+    m = RealtimeMega.start(ECHO, "--heartbeat", hb.path)
+    try:
+        t_open = time.monotonic_ns()
+        fd = os.open(m.pty_path, os.O_RDWR | os.O_NOCTTY)  # a client: the hold needs one
+        try:
+            m.wait_status("CLIENT open")
+            hb.beat(1)  # a loop that last woke long ago: stalled
+            time.sleep(0.3)
+            hb.beat(0)  # the loop ended: no loop attached, the chip runs again
+            held = m.wait_status("HOLD ")
+            time.sleep(0.05)
+        finally:
+            os.close(fd)
+        m.stop()
+        t_stop = time.monotonic_ns()
+        stopped = m.status_lines()[-1]
+    finally:
+        hb.close()
+    held_us = int(_status_fields(held)["held_us"])
+    assert held_us > 0 and held_us % period_us == 0  # rounded up to whole periods
+    f = _status_fields(stopped)
+    assert stopped.startswith("STATUS stopped") and f["holds"] == "1", stopped
+    assert int(f["held_us"]) == held_us
+    assert m.holds() == [held_us]
+    # The chip never runs ahead of its clock (a quantum at most), and the held time is
+    # off its clock: its cycles fit in the wall time since the open minus the hold.
+    quantum_cycles = 150 * 16
+    assert int(f["cycle"]) <= (t_stop - t_open) * 16 // 1000 - held_us * 16 + quantum_cycles
+
+
+def test_a_heartbeat_holds_nothing_without_a_client_or_a_loop() -> None:
+    hb = Heartbeat()
+    m = RealtimeMega.start(ECHO, "--heartbeat", hb.path)
+    try:
+        hb.beat(1)  # stale, but no client has the pty open
+        time.sleep(0.05)
+        hb.beat(0)
+        fd = os.open(m.pty_path, os.O_RDWR | os.O_NOCTTY)  # a client, but no loop (0)
+        try:
+            m.wait_status("CLIENT open")
+            time.sleep(0.05)
+        finally:
+            os.close(fd)
+        m.stop()
+    finally:
+        hb.close()
+    assert m.holds() == []
+    assert _status_fields(m.status_lines()[-1])["holds"] == "0"

@@ -18,7 +18,14 @@ from host_stall_retry import retry_host_stalls
 
 from hil.backends.base import RigConfig
 from hil.backends.virtual_realtime import VirtualRealtimeRig
-from hil.loop.realtime import PhaseTracker, RealtimeOptions, RealtimeResult, run_realtime
+from hil.loop.common import FaultInjection
+from hil.loop.realtime import (
+    STALL_BLAME_TICKS,
+    PhaseTracker,
+    RealtimeOptions,
+    RealtimeResult,
+    run_realtime,
+)
 from hil.runner import run_scenario
 from hil.scenario import load_scenario
 from hil.trace import Trace
@@ -190,32 +197,79 @@ def test_phase_tracker_leaves_a_wrong_phase_that_timing_alone_calls_in_tolerance
     assert late2 == [0.0] * 3 and tr2.shifts == []
 
 
+def _run_with_a_loop_stall(hold_stalls: bool, stall_s: float = 0.012) -> RealtimeResult:
+    """A 2000-tick PID run whose loop stalls once for `stall_s` (8 periods), from its
+    progress callback, which it calls from inside the loop: no SENSOR goes out, and the
+    loop process does not run (it sleeps, as under a VM pause), so the harness does."""
+    sc = load_scenario("balance")
+    rig = VirtualRealtimeRig(FW, hold_stalls=hold_stalls)
+    stalled: list[int] = []
+
+    def progress(done: int, total: int) -> None:
+        if done > 0 and not stalled:
+            stalled.append(done)
+            time.sleep(stall_s)
+
+    try:
+        rig.open()
+        rig.configure(RigConfig.from_scenario(sc, controller="pid"))
+        return run_realtime(
+            rig, sc, ticks=2000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
+        )
+    finally:
+        rig.close()
+
+
+def test_a_host_stall_is_held_by_the_virtual_mega_not_an_error() -> None:
+    # The harness sees the loop's heartbeat go stale and holds the chip: the firmware's
+    # clock stops with the plant's, its sensor timeout never fires, the run goes on.
+    res = _run_with_a_loop_stall(hold_stalls=True)
+    rt = res.meta["realtime"]
+    if res.error is not None and "virtual Mega" not in res.error and "stalled" not in res.error:
+        pytest.skip(f"another infrastructure hiccup of this VM ended the run: {res.error}")
+    assert res.error is None, res.error
+    assert res.stopped == "duration" and len(res.trace) == 2000
+    assert not any(f["code"] == 1 for f in res.faults)  # no SENSOR_TIMEOUT
+    holds = rt["holds"]
+    assert holds is not None and holds["count"] >= 1, rt
+    # Each hold drops whole loop periods (the firmware keeps its phase to the grid).
+    assert holds["total_us"] % 1500 == 0 and holds["longest_us"] >= 1500
+    assert rt["skipped_periods"] >= 1 and rt["host_stalls"]["last_tick"] is not None
+
+
+def test_a_stopped_sensor_stream_still_trips_the_firmware_timeout_under_the_hold() -> None:
+    # The heartbeat says the loop runs, not that it sends: a deliberate stream stop
+    # (the loop keeps ticking, sends nothing) must reach the firmware's timeout.
+    stop, ticks = 300, 400  # 100 silent ticks: well inside the loop's silence limit
+    sc = load_scenario("balance")
+    rig = VirtualRealtimeRig(FW)
+    try:
+        rig.open()
+        rig.configure(RigConfig.from_scenario(sc, controller="pid"))
+        res = run_realtime(
+            rig,
+            sc,
+            ticks=ticks,
+            options=RealtimeOptions(stop_on_fall=False, faults=FaultInjection(stop_from=stop)),
+        )
+    finally:
+        rig.close()
+    assert res.meta["realtime"]["holds"] is not None  # the hold was armed
+    assert res.error is None, res.error
+    timeouts = [f for f in res.faults if f["code"] == 1]
+    assert timeouts, res.faults
+    dt = sc.make_plant().params.dt
+    # Plant time only advances with processed ticks (also across a held stall).
+    assert stop * dt <= timeouts[0]["t"] <= (stop + STALL_BLAME_TICKS) * dt
+
+
 def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict() -> None:
-    # Stall the loop itself for 12 ms (8 periods) from its progress callback, which it
-    # calls from inside the loop: no SENSOR goes out, the firmware's 3-period timeout
-    # fires and cuts the motors. That is the host's fault, so the run is `error`.
-    def attempt() -> RealtimeResult:
-        rig, sc = _rig_and_scenario()
-        stalled: list[int] = []
-
-        def progress(done: int, total: int) -> None:
-            if done > 0 and not stalled:
-                stalled.append(done)
-                t_end = time.monotonic() + 0.012
-                while time.monotonic() < t_end:
-                    pass
-
-        try:
-            return run_realtime(
-                rig, sc, ticks=2000, progress=progress, options=RealtimeOptions(stop_on_fall=False)
-            )
-        finally:
-            rig.close()
-
+    # Without the hold (as on a real board), the stalled loop starves the firmware: its
+    # 3-period timeout fires and cuts the motors. That is the host's fault: `error`.
     # Another infrastructure hiccup of this VM can end an attempt first (e.g. a reset
     # seen while arming); the stall rule must show within a few attempts.
     for _ in range(3):
-        res = attempt()
+        res = _run_with_a_loop_stall(hold_stalls=False)
         if (res.error or "").startswith("host stalled"):
             break
     # (On this shared VM a natural stall may come first; the rule is the same.)
@@ -223,6 +277,7 @@ def test_a_host_stall_that_trips_the_firmware_timeout_is_an_error_not_a_verdict(
     assert res.error is not None and "host stalled" in res.error, res.error
     assert any(f["code"] == 1 for f in res.faults)  # SENSOR_TIMEOUT reached the host
     assert 0 < len(res.trace) < 2000
+    assert res.meta["realtime"]["holds"] is None  # this rig cannot hold
 
 
 def test_host_stall_retry_retries_only_host_stalls_and_skips_with_every_reason() -> None:
