@@ -1143,7 +1143,7 @@ static int realtime_loop(int master, int watch, int *exit_code)
 				holding = 0;
 				holds++;
 				held_ns += d;
-				t0 += d;
+				c0 -= d * (F_CPU_HZ / 1000000u) / 1000u; // (c0 is modular, like target)
 				printf("HOLD held_us=%llu cycle=%llu\n", (unsigned long long)(d / 1000u),
 				       (unsigned long long)avr->cycle);
 				fflush(stdout);
@@ -1161,11 +1161,18 @@ static int realtime_loop(int master, int watch, int *exit_code)
 			nanosleep(&hold_step, NULL);
 			continue;
 		}
-		// (After a hold rounded up to whole periods, t0 may lie ahead: wait for it.)
-		uint64_t target = c0 + (now > t0 ? now - t0 : 0) * (F_CPU_HZ / 1000000u) / 1000u;
+		// (After a drop rounded up to whole periods, target lies behind: the chip waits.)
+		uint64_t target = c0 + (now - t0) * (F_CPU_HZ / 1000000u) / 1000u;
 		if (target > avr->cycle + cap_cycles + quantum_cycles) {
 			// Host stall: never compress simulated time to catch up; drop the excess.
+			// With a loop attached (heartbeat with its period), in whole loop periods
+			// as for a hold, so the firmware's tick keeps its phase to the loop's grid.
 			uint64_t excess = target - (avr->cycle + cap_cycles + quantum_cycles);
+			uint64_t period_cycles = heartbeat && heartbeat[0]
+							 ? heartbeat[1] * (F_CPU_HZ / 1000000u) / 1000u
+							 : 0;
+			if (period_cycles)
+				excess = (excess + period_cycles - 1) / period_cycles * period_cycles;
 			slips++;
 			slipped_cycles += excess;
 			c0 -= excess;

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -199,3 +200,41 @@ def test_a_heartbeat_holds_nothing_without_a_client_or_a_loop() -> None:
         hb.close()
     assert m.holds() == []
     assert _status_fields(m.status_lines()[-1])["holds"] == "0"
+
+
+def test_with_a_loop_attached_a_slip_drops_whole_loop_periods() -> None:
+    # The harness, not the loop, stalls (SIGSTOP) while the loop's heartbeat stays
+    # fresh: a slip, not a hold, and its dropped time is whole loop periods too.
+    hb = Heartbeat()
+    period_us = 1000
+    hb.set_period(period_us * 1000)
+    m = RealtimeMega.start(ECHO, "--heartbeat", hb.path)
+    done = threading.Event()
+
+    def loop() -> None:
+        while not done.is_set():
+            hb.beat(time.monotonic_ns())
+            time.sleep(0.0002)
+
+    beater = threading.Thread(target=loop)
+    try:
+        fd = os.open(m.pty_path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            m.wait_status("CLIENT open")
+            beater.start()
+            time.sleep(0.05)
+            os.kill(m.pid, signal.SIGSTOP)
+            time.sleep(0.03)
+            os.kill(m.pid, signal.SIGCONT)
+            time.sleep(0.05)
+        finally:
+            done.set()
+            if beater.is_alive():
+                beater.join()
+            os.close(fd)
+        m.stop()
+    finally:
+        hb.close()
+    f = _status_fields(m.status_lines()[-1])
+    assert int(f["slips"]) >= 1, f
+    assert int(f["slipped_us"]) % period_us == 0, f
