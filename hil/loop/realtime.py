@@ -120,7 +120,8 @@ class PhaseTracker:
     `window` estimates, the circular mean offset from where the grid should be is taken;
     the grid jumps by it once when it exceeds `tolerance`. This follows a real board's
     crystal drift and the virtual Mega's slips (its simulated time drops what it cannot
-    catch up, which moves its tick phase by the dropped time, often by ±0.3–0.7 ms).
+    catch up, which moves its tick phase by the dropped time, often by ±0.3–0.7 ms;
+    with the heartbeat it drops whole periods, so only a harness without one does).
 
     The estimate cannot tell whether the firmware used the sample: a SENSOR landing just
     after the tick is used one tick later, and the ACTUATOR of that tick still gives the
