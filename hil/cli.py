@@ -131,6 +131,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if args.seeds is not None:
         return _cmd_run_seeds(args)
+    if args.heartbeat and args.backend != "serial":
+        print(
+            "hil run: --heartbeat is for the serial back-end (the virtual back-end's own "
+            "harness has one already)",
+            file=sys.stderr,
+        )
+        return 2
 
     try:
         rec = run_scenario(
@@ -143,6 +150,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             seed=args.seed,
             overrides=tuple(args.set or ()),
             progress=_progress_bar(not args.json),
+            rig_options={"heartbeat": args.heartbeat} if args.heartbeat else None,
         )
     except (ScenarioError, ValueError, FileNotFoundError) as e:
         print(f"hil run: {e}", file=sys.stderr)
@@ -177,6 +185,12 @@ def _add_run_cli(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     run.add_argument("scenario", help="scenario file or built-in name (hil scenarios)")
     run.add_argument("--backend", choices=("virtual", "native", "serial"), default="virtual")
     run.add_argument("--port", help="serial port of a real board (serial back-end)")
+    run.add_argument(
+        "--heartbeat",
+        metavar="FILE",
+        help="serial back-end on a virtual Mega's pty: its --heartbeat file, so it holds "
+        "its clock while this loop stalls",
+    )
     run.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
     run.add_argument("--controller", help="firmware controller name (overrides the scenario)")
     run.add_argument("--seed", type=int, help="seed (overrides the scenario)")

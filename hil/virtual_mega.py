@@ -381,17 +381,27 @@ class Heartbeat:
     holds the chip (docs/virtual_mega.md, "Heartbeat and holds").
     """
 
-    def __init__(self) -> None:
-        shm = "/dev/shm"
-        fd, path = tempfile.mkstemp(
-            prefix="virtual-mega-hb-", dir=shm if os.access(shm, os.W_OK) else None
-        )
+    def __init__(self, path: str | None = None) -> None:
+        """A new heartbeat file (owned: removed at `close`), or with `path` the existing
+        one of a harness started elsewhere (e.g. a virtual board behind a serial port)."""
+        self._owned = path is None
+        if path is None:
+            shm = "/dev/shm"
+            fd, path = tempfile.mkstemp(
+                prefix="virtual-mega-hb-", dir=shm if os.access(shm, os.W_OK) else None
+            )
+        else:
+            fd = os.open(path, os.O_RDWR)
         self.path = path
         try:
-            os.ftruncate(fd, 16)
+            if self._owned:
+                os.ftruncate(fd, 16)
+            elif os.fstat(fd).st_size < 16:
+                raise ValueError(f"heartbeat: {path} is not a 16-byte heartbeat file")
             self._mm = mmap.mmap(fd, 16)
         except BaseException:
-            os.unlink(path)
+            if self._owned:
+                os.unlink(path)
             raise
         finally:
             os.close(fd)
@@ -415,8 +425,9 @@ class Heartbeat:
             self._word.release()
             self._word = None
             self._mm.close()
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.path)
+            if self._owned:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.path)
 
 
 class RealtimeMega:

@@ -129,11 +129,36 @@ class SerialRig(RealtimeRig):
 
     backend: ClassVar[Backend] = "serial"
 
-    def __init__(self, port: str, **options: object) -> None:
+    def __init__(self, port: str, heartbeat: str | None = None, **options: object) -> None:
+        """`heartbeat`: the heartbeat file of a virtual Mega behind `port` (its
+        `--heartbeat`): the loop's ticks then reach it, so it holds its clock while the
+        loop stalls, as the `virtual` back-end's own harness does. A real board has none."""
         if not port:
             raise ValueError("port: the serial back-end needs a port (e.g. /dev/ttyACM0)")
         super().__init__(**options)  # type: ignore[arg-type]
         self.port = port
+        self._hb = None
+        if heartbeat is not None:
+            from hil.virtual_mega import Heartbeat
+
+            try:
+                self._hb = Heartbeat(heartbeat)
+            except (OSError, ValueError) as e:
+                raise RigError(f"heartbeat: {e}") from e
+
+    def heartbeat(self, now_ns: int) -> None:
+        if self._hb is not None:
+            self._hb.beat(now_ns)
+
+    def heartbeat_period(self, period_ns: int) -> None:
+        if self._hb is not None:
+            self._hb.set_period(period_ns)
+
+    def close(self) -> None:
+        super().close()
+        if self._hb is not None:
+            self._hb.close()
+            self._hb = None
 
     def port_path(self) -> str:
         return self.port

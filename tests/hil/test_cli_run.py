@@ -40,3 +40,8 @@ def test_bad_override_and_missing_port_exit_2(tmp_path, capsys: pytest.CaptureFi
     assert "duration" in capsys.readouterr().err
     assert main(["run", "balance", "--backend", "serial", "--out", str(tmp_path)]) == 2
     assert "port" in capsys.readouterr().err
+
+
+def test_heartbeat_is_for_the_serial_back_end(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    assert main(["run", "balance", "--heartbeat", "/dev/shm/x", "--out", str(tmp_path)]) == 2
+    assert "--heartbeat" in capsys.readouterr().err

@@ -16,7 +16,7 @@ import pytest
 from host_stall_retry import retry_host_stalls
 
 from hil.trace import Trace
-from hil.virtual_mega import RealtimeMega
+from hil.virtual_mega import Heartbeat, RealtimeMega
 
 REPO = Path(__file__).resolve().parents[2]
 BOOTLOADER = Path(
@@ -50,7 +50,13 @@ def _hil(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 def test_flash_then_run_on_the_flashed_build(tmp_path: Path) -> None:
     image = tmp_path / "flash.bin"
-    with RealtimeMega.start(bootloader=BOOTLOADER, flash_image=image) as board:
+    # The board's heartbeat file, handed to `hil run --heartbeat`: a stall of the host
+    # loop is then held by the virtual board as with the `virtual` back-end
+    # (docs/virtual_mega.md); a real board has none and keeps the stall rule.
+    hb = Heartbeat()
+    with RealtimeMega.start(
+        None, "--heartbeat", hb.path, bootloader=BOOTLOADER, flash_image=image
+    ) as board:
         flashed = _hil(
             "firmware", "flash", "--port", board.pty_path, "--hex", str(HEX), timeout=120
         )
@@ -67,6 +73,8 @@ def test_flash_then_run_on_the_flashed_build(tmp_path: Path) -> None:
                 "realtime",
                 "--port",
                 board.pty_path,
+                "--heartbeat",
+                hb.path,
                 "--set",
                 "duration=5",
                 "--json",
@@ -86,15 +94,12 @@ def test_flash_then_run_on_the_flashed_build(tmp_path: Path) -> None:
         # any other error or a failed run is judged as it is (host_stall_retry).
         rec, cut = retry_host_stalls(run_once, lambda r: r["error"])
         assert board.poll() is None  # the board survived every session
+    hb.close()
     meta = Trace.load(Path(rec["trace"])).meta
     assert rec["error"] is None, (rec["error"], cut)
     assert meta["rig"]["backend"] == "serial"
     rt = meta["loop"]["realtime"]
     assert rt["ticks"] > 0 and rt["sched_mode"]
-    if rec["metrics"]["fell"] and rt["fw_overrun_reports"] > 0:
-        pytest.xfail(
-            f"firmware RIBTC step overruns the 1.5 ms period ({rt['fw_overrun_reports']} "
-            "OVERRUN reports): flashed and ran, but cannot balance until it fits"
-        )
+    assert rt["fw_overrun_reports"] == 0  # RIBTC (the default law) fits its period
     assert rec["metrics"]["fell"] is False
     assert rt["ticks"] == round(5 / 0.0015)
