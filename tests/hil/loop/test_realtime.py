@@ -64,11 +64,10 @@ def test_ribtc_balances_20_s_in_real_time(tmp_path: Path) -> None:
     assert np.all(np.isfinite(tr["lateness"])) and np.all(tr["lateness"] >= 0)
     assert rt["deadline_misses"] == int(tr["deadline_miss"].sum())
     assert np.array_equal(np.diff(tr["seq"]) % 65536, np.ones(len(tr) - 1))
-    if rec.metrics["fell"] and rt["fw_overrun_reports"] > 0:
-        pytest.xfail(
-            f"firmware RIBTC step overruns the 1.5 ms period ({rt['fw_overrun_reports']} "
-            "OVERRUN reports; docs/firmware.md): it cannot balance until it fits"
-        )
+    # RIBTC fits its period: the firmware's own busy figure, simulated cycles. A period
+    # right after a held host stall may carry a second, late SENSOR's decode (one
+    # OVERRUN seen in 20 s), so the steady state is judged, not the maximum.
+    assert rt["fw_cycles"]["p99"] < 24_000, rt["fw_cycles"]
     assert len(tr) == load_scenario("balance").ticks  # the full 20 s
     assert rec.metrics["fell"] is False
     assert rec.metrics["lean_max_abs_deg"] <= 5.0
