@@ -17,6 +17,7 @@ from hil.backends.base import Received, Rig, RigError
 from hil.criteria import Backend, Mode
 from hil.link import DEFAULT_BAUD, LinkError, SerialLink
 from hil.protocol import Ack, Hello
+from hil.virtual_mega import Heartbeat
 
 
 class RealtimeRig(Rig):
@@ -40,6 +41,7 @@ class RealtimeRig(Rig):
         self.hello_timeout_s = hello_timeout_s
         self._link: SerialLink | None = None
         self._backlog: list[Received] = []
+        self._hb: Heartbeat | None = None  # a virtual Mega's heartbeat file, if any
 
     @abstractmethod
     def port_path(self) -> str:
@@ -99,15 +101,18 @@ class RealtimeRig(Rig):
         return got[: cut + 1]
 
     def heartbeat(self, now_ns: int) -> None:
-        """The loop's tick wake-up (CLOCK_MONOTONIC ns; 0 = the loop ended).
-
-        A rig that can hold the firmware's clock while the loop stalls (the virtual
-        Mega) uses it; a real board cannot be paused, so this is a no-op: a loop stall
-        starves it and the loop's stall rule (hil.loop.realtime.HostStallError) applies.
-        """
+        """The loop's tick wake-up (CLOCK_MONOTONIC ns; 0 = the loop ended), written to
+        the heartbeat file of a virtual Mega (`_hb`), which holds its clock while the
+        loop stalls. A real board has none and cannot be paused: a loop stall starves it
+        and the loop's stall rule (hil.loop.realtime.HostStallError) applies."""
+        if self._hb is not None:
+            self._hb.beat(now_ns)
 
     def heartbeat_period(self, period_ns: int) -> None:
-        """The loop's tick period, given once before its first `heartbeat`. No-op here."""
+        """The loop's tick period, given once before its first `heartbeat` (the harness
+        rounds each hold's dropped time up to whole loop periods)."""
+        if self._hb is not None:
+            self._hb.set_period(period_ns)
 
     def holds(self) -> list[int] | None:
         """Lengths (µs) of the holds so far, or None for a rig that cannot hold."""
@@ -137,22 +142,11 @@ class SerialRig(RealtimeRig):
             raise ValueError("port: the serial back-end needs a port (e.g. /dev/ttyACM0)")
         super().__init__(**options)  # type: ignore[arg-type]
         self.port = port
-        self._hb = None
         if heartbeat is not None:
-            from hil.virtual_mega import Heartbeat
-
             try:
                 self._hb = Heartbeat(heartbeat)
             except (OSError, ValueError) as e:
                 raise RigError(f"heartbeat: {e}") from e
-
-    def heartbeat(self, now_ns: int) -> None:
-        if self._hb is not None:
-            self._hb.beat(now_ns)
-
-    def heartbeat_period(self, period_ns: int) -> None:
-        if self._hb is not None:
-            self._hb.set_period(period_ns)
 
     def close(self) -> None:
         super().close()

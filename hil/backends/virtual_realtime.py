@@ -53,7 +53,6 @@ class VirtualRealtimeRig(RealtimeRig):
         # would a real board (the loop's stall rule).
         self.hold_stalls = hold_stalls
         self.hold_after_us = hold_after_us
-        self._hb: Heartbeat | None = None
         self.harness_sched = "SCHED_OTHER"
         self.mega: RealtimeMega | None = None
         self.final_status: list[str] = []  # the harness's status lines, kept at close
@@ -115,15 +114,6 @@ class VirtualRealtimeRig(RealtimeRig):
     def check_alive(self) -> None:
         if self.mega is not None and (reason := self.mega.poll()) is not None:
             raise RigError(f"virtual Mega exited: {reason}")
-
-    def heartbeat(self, now_ns: int) -> None:
-        if self._hb is not None:
-            self._hb.beat(now_ns)
-
-    def heartbeat_period(self, period_ns: int) -> None:
-        # The harness rounds each hold's dropped time up to whole loop periods.
-        if self._hb is not None:
-            self._hb.set_period(period_ns)
 
     def holds(self) -> list[int] | None:
         if self._hb is None:

@@ -100,6 +100,8 @@ def test_flash_then_run_on_the_flashed_build(tmp_path: Path) -> None:
     assert meta["rig"]["backend"] == "serial"
     rt = meta["loop"]["realtime"]
     assert rt["ticks"] > 0 and rt["sched_mode"]
-    assert rt["fw_overrun_reports"] == 0  # RIBTC (the default law) fits its period
+    # RIBTC (the default law) fits its period in steady state (a period right after a
+    # held host stall may carry a late SENSOR's decode too: tests/hil/loop/test_realtime.py)
+    assert rt["fw_cycles"]["p99"] < 24_000, rt["fw_cycles"]
     assert rec["metrics"]["fell"] is False
     assert rt["ticks"] == round(5 / 0.0015)
