@@ -19,19 +19,18 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-ELF = ROOT / "firmware" / "build" / "bench" / "cycles.elf"
 
 
-@pytest.mark.skipif(shutil.which("simavr") is None, reason="simavr not installed")
-def test_ribtc_adaptation_asm_matches_c_path_on_avr() -> None:
-    subprocess.run(["make", "-s", "-C", str(ROOT / "firmware" / "bench")], check=True)
-    out = subprocess.run(
-        ["simavr", str(ELF)], capture_output=True, text=True, timeout=300, check=False
-    )
-    lines = (out.stdout + out.stderr).splitlines()
-    hits = [line for line in lines if line.startswith("O:rb_adapt_mismatch ")]
-    assert hits, f"bench printed no adaptation check line (rc {out.returncode})"
-    assert int(hits[0].split()[1]) == 0
+def test_ribtc_adaptation_asm_matches_c_path_on_avr(avr_bench_checks: dict[str, int]) -> None:
+    assert avr_bench_checks.get("rb_adapt_mismatch") == 0, avr_bench_checks
+
+
+def test_ribtc_table_reciprocal_and_v_floor_match_their_references_on_avr(
+    avr_bench_checks: dict[str, int],
+) -> None:
+    # 1/v by the specialised table path vs the generic pseudo-float one, and v's lower
+    # limit from the float's bits vs the soft-float definition (counted together)
+    assert avr_bench_checks.get("rb_recip_mismatch") == 0, avr_bench_checks
 
 
 FW = ROOT / "firmware"

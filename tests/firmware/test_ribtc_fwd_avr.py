@@ -12,23 +12,6 @@ bit-identical to the host golden replay (test_ribtc_reference.py).
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-ELF = ROOT / "firmware" / "build" / "bench" / "cycles.elf"
-
-
-@pytest.mark.skipif(shutil.which("simavr") is None, reason="simavr not installed")
-def test_ribtc_assembly_forward_pass_matches_c_on_avr() -> None:
-    subprocess.run(["make", "-s", "-C", str(ROOT / "firmware" / "bench")], check=True)
-    out = subprocess.run(
-        ["simavr", str(ELF)], capture_output=True, text=True, timeout=300, check=False
-    )
-    lines = (out.stdout + out.stderr).splitlines()
-    hits = [line for line in lines if line.startswith("O:rb_fwd_mismatch ")]
-    assert hits, f"bench printed no RIBTC self-test line (rc {out.returncode})"
-    assert int(hits[0].split()[1]) == 0
+def test_ribtc_assembly_forward_pass_matches_c_on_avr(avr_bench_checks: dict[str, int]) -> None:
+    assert avr_bench_checks.get("rb_fwd_mismatch") == 0, avr_bench_checks
